@@ -1,0 +1,101 @@
+"""Load the package's ROS 2 parameter files without ROS.
+
+The scenarios ship as ordinary ROS 2 parameter files (``config/*.yaml``) so that the
+nodes load them with ``--params-file``.  The offline simulator reads the very same
+files through :func:`load_parameter_files`, which applies the same rules as rcl:
+files are applied in order, later values override earlier ones, ``/**`` applies to
+every node and a fully qualified node name (``/follower_1/follower_controller``)
+applies to that node only.  Nested YAML mappings become dotted parameter names.
+"""
+
+from pathlib import Path
+
+import yaml
+
+PACKAGE = 'wmr_formation_ros'
+WILDCARD = '/**'
+
+
+def config_dir():
+    """Return the directory holding the shipped parameter files.
+
+    An installed package (``colcon build`` or ``pip install .`` into an ament prefix)
+    finds them through the ament index; a source checkout (``pip install -e .``)
+    falls back to ``config/`` beside the Python package.
+    """
+    source = Path(__file__).resolve().parents[2] / 'config'
+    if source.is_dir():
+        return source
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        return Path(get_package_share_directory(PACKAGE)) / 'config'
+    except Exception:  # noqa: B902 - ament index absent or package not registered
+        return source
+
+
+def resolve_config(name):
+    """Resolve a shipped config name (``paper``, ``scenario_1``) or a path."""
+    path = Path(name)
+    if path.suffix in ('.yaml', '.yml') and path.exists():
+        return path
+    candidate = config_dir() / f'{name}.yaml'
+    if candidate.exists():
+        return candidate
+    raise FileNotFoundError(f'no parameter file {name!r} (looked in {config_dir()})')
+
+
+def flatten(tree, prefix=''):
+    """Flatten nested mappings into dotted parameter names, as rcl does."""
+    flat = {}
+    for key, value in tree.items():
+        name = f'{prefix}{key}'
+        if isinstance(value, dict):
+            flat.update(flatten(value, name + '.'))
+        else:
+            flat[name] = value
+    return flat
+
+
+def _normalize_node_key(key):
+    key = str(key)
+    if key == WILDCARD or key.startswith('/'):
+        return key
+    return '/' + key
+
+
+def load_parameter_files(paths):
+    """Merge ROS 2 parameter files into ``{node_key: {dotted_name: value}}``."""
+    merged = {}
+    for path in paths:
+        with open(resolve_config(path)) as stream:
+            document = yaml.safe_load(stream) or {}
+        for node_key, body in document.items():
+            if not isinstance(body, dict) or 'ros__parameters' not in body:
+                raise ValueError(f'{path}: section {node_key!r} has no ros__parameters')
+            section = merged.setdefault(_normalize_node_key(node_key), {})
+            section.update(flatten(body['ros__parameters'] or {}))
+    return merged
+
+
+def node_parameters(merged, node_fqn):
+    """Parameters one node sees: ``/**`` first, then its own section."""
+    params = dict(merged.get(WILDCARD, {}))
+    params.update(merged.get(node_fqn, {}))
+    return params
+
+
+def scenario_files(scenario, variant='default', extra=()):
+    """Return the ordered parameter files for a scenario.
+
+    ``variant='paper'`` loads the printed values only; ``'default'`` adds
+    ``corrections.yaml`` (docs/paper_notes.md).  ``extra`` files come last.
+    """
+    if variant not in ('paper', 'default'):
+        raise ValueError(f"variant must be 'paper' or 'default', not {variant!r}")
+    files = [resolve_config('paper')]
+    if variant == 'default':
+        files.append(resolve_config('corrections'))
+    files.append(resolve_config(f'scenario_{scenario}' if str(scenario).isdigit()
+                                else scenario))
+    files.extend(resolve_config(f) for f in extra)
+    return files

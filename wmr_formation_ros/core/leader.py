@@ -1,0 +1,225 @@
+"""Virtual leaders: reference ``p_d, p_d_dot, p_d_ddot`` satisfying Assumption 1.
+
+Every leader implements :meth:`Leader.reference` which returns a :class:`Reference`
+at a time ``t`` (s).  Analytic leaders evaluate closed forms; the open-loop WMR
+leader integrates the robot model (1), (6) forward (``t`` must not decrease until
+:meth:`Leader.reset`).  Any smooth planar curve can be added by subclassing
+:class:`PlanarCurveLeader` and giving its position and first three derivatives.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .model import kinematics, reduced_acceleration, RobotParameters
+
+LEADERS = ('open_loop_wmr', 'epitrochoid', 'line', 'figure_eight')
+
+
+@dataclass
+class Reference:
+    """World-frame leader pose ``p = (x, y, phi)`` and its first two derivatives."""
+
+    t: float
+    p: np.ndarray
+    p_dot: np.ndarray
+    p_ddot: np.ndarray
+
+    @property
+    def z(self):
+        """Desired output ``z_d = (x_d, y_d)``."""
+        return self.p[:2]
+
+    @property
+    def z_dot(self):
+        """``z_d_dot``."""
+        return self.p_dot[:2]
+
+    @property
+    def z_ddot(self):
+        """``z_d_ddot``."""
+        return self.p_ddot[:2]
+
+    def extrapolate(self, t):
+        """Second-order extrapolation to time ``t`` with constant acceleration."""
+        h = t - self.t
+        return Reference(t, self.p + h * self.p_dot + 0.5 * h * h * self.p_ddot,
+                         self.p_dot + h * self.p_ddot, self.p_ddot.copy())
+
+
+class Leader:
+    """Interface of a virtual leader."""
+
+    def reset(self):
+        """Return to t = 0."""
+
+    def reference(self, t):
+        """Reference at time ``t`` (s)."""
+        raise NotImplementedError
+
+
+class OpenLoopWMRLeader(Leader):
+    """Scenario 1's leader: the WMR model (1), (6)-(7) under constant voltages ``u_ad``.
+
+    Integrated with the plant's integrator and step.  By default the leader is the
+    nominal model without friction (57) and disturbance (58): a virtual leader is
+    a motion planner and must be smooth (Assumption 1); see docs/paper_notes.md.
+    """
+
+    def __init__(self, robot: RobotParameters, u_ad, initial_pose, dt, integrator='rk4'):
+        self.robot = robot
+        self.u = np.asarray(u_ad, dtype=float).reshape(1, 2)
+        self.initial_pose = np.asarray(initial_pose, dtype=float).reshape(1, 3)
+        self.dt = float(dt)
+        self.integrator = integrator
+        self.reset()
+
+    def reset(self):
+        """Back to the initial pose at rest."""
+        self.t = 0.0
+        self.p = self.initial_pose.copy()
+        self.v = np.zeros((1, 2))
+
+    def _deriv(self, p, v):
+        return kinematics(p, v), reduced_acceleration(self.robot, v, self.u, np.zeros((1, 2)))
+
+    def _step(self, h):
+        p, v = self.p, self.v
+        k1p, k1v = self._deriv(p, v)
+        if self.integrator == 'euler':
+            self.p, self.v = p + h * k1p, v + h * k1v
+            return
+        k2p, k2v = self._deriv(p + 0.5 * h * k1p, v + 0.5 * h * k1v)
+        k3p, k3v = self._deriv(p + 0.5 * h * k2p, v + 0.5 * h * k2v)
+        k4p, k4v = self._deriv(p + h * k3p, v + h * k3v)
+        self.p = p + h / 6.0 * (k1p + 2 * k2p + 2 * k3p + k4p)
+        self.v = v + h / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
+
+    def steady_state_velocity(self):
+        """Closed-form steady ``(v_1, v_2)`` of (6) without friction and disturbance."""
+        C0 = np.array([[2 * self.robot.K2 / self.robot.r ** 2, 0.0],
+                       [0.0, 2 * self.robot.b ** 2 * self.robot.K2 / self.robot.r ** 2]])
+        drive = self.robot.K1 * self.robot.B_bar @ self.u[0]
+        # C_bar(v) v = drive: solve the small fixed point (coupling m_c d v_2 is tiny)
+        v = np.linalg.solve(C0, drive)
+        for _ in range(50):
+            w = self.robot.m_c * self.robot.d * v[1]
+            C = C0 + np.array([[0.0, w], [-w, 0.0]])
+            v = np.linalg.solve(C, drive)
+        return v
+
+    def reference(self, t):
+        """Integrate to ``t`` in steps of at most ``dt`` and return the reference."""
+        if t < self.t - 1e-12:
+            raise ValueError(f'open-loop leader cannot go back in time ({t} < {self.t})')
+        remaining = t - self.t
+        if remaining > 0.0:
+            n = max(1, int(np.ceil(remaining / self.dt - 1e-9)))
+            h = remaining / n
+            for _ in range(n):
+                self._step(h)
+        self.t = t
+        dp, dv = self._deriv(self.p, self.v)
+        phi, phid = self.p[0, 2], self.v[0, 1]
+        v1, v1d = self.v[0, 0], dv[0, 0]
+        ddp = np.array([v1d * np.cos(phi) - v1 * phid * np.sin(phi),
+                        v1d * np.sin(phi) + v1 * phid * np.cos(phi), dv[0, 1]])
+        return Reference(t, self.p[0].copy(), dp[0].copy(), ddp)
+
+
+class PlanarCurveLeader(Leader):
+    """A leader moving forward along a smooth curve; heading is its tangent.
+
+    Subclasses implement :meth:`derivatives` returning position and its first three
+    time derivatives, each (2,).  ``phi = atan2(y', x')`` and its derivatives follow,
+    so the reference satisfies the non-holonomic constraint ``A(p_d) p_d_dot = 0``.
+    """
+
+    def derivatives(self, t):
+        """Return ``(r, r', r'', r''')`` of the planar position at ``t``."""
+        raise NotImplementedError
+
+    def reference(self, t):
+        """Evaluate the closed form at ``t``."""
+        r, d1, d2, d3 = self.derivatives(t)
+        speed2 = d1 @ d1
+        phi = np.arctan2(d1[1], d1[0])
+        cross = d1[0] * d2[1] - d1[1] * d2[0]
+        phid = cross / speed2 if speed2 > 0.0 else 0.0
+        dcross = d1[0] * d3[1] - d1[1] * d3[0]
+        phidd = (dcross * speed2 - cross * 2.0 * (d1 @ d2)) / speed2 ** 2 if speed2 > 0.0 else 0.0
+        return Reference(t, np.array([r[0], r[1], phi]), np.array([d1[0], d1[1], phid]),
+                         np.array([d2[0], d2[1], phidd]))
+
+
+class EpitrochoidLeader(PlanarCurveLeader):
+    """Eq. (59): ``x_g + R_0 cos(w t) + R_1 cos(k w t)``, likewise for y with sin."""
+
+    def __init__(self, center, radii, omega, harmonic=4.0):
+        self.center = np.asarray(center, dtype=float)
+        self.R0, self.R1 = (float(x) for x in radii)
+        self.omega = float(omega)
+        self.k = float(harmonic)
+
+    def derivatives(self, t):
+        """Closed-form derivatives of (59)."""
+        out = []
+        for order in range(4):
+            terms = np.zeros(2)
+            for R, w in ((self.R0, self.omega), (self.R1, self.k * self.omega)):
+                a = w * t + order * np.pi / 2.0  # d^n/dt^n cos(wt) = w^n cos(wt + n pi/2)
+                terms += R * w ** order * np.array([np.cos(a), np.sin(a)])
+            out.append(terms + (self.center if order == 0 else 0.0))
+        return out
+
+
+class LineLeader(PlanarCurveLeader):
+    """Straight line from ``start`` at constant ``speed`` along ``heading``."""
+
+    def __init__(self, start, heading, speed):
+        self.start = np.asarray(start, dtype=float)
+        self.direction = np.array([np.cos(heading), np.sin(heading)])
+        self.speed = float(speed)
+
+    def derivatives(self, t):
+        """Closed-form derivatives of the line."""
+        z = np.zeros(2)
+        return self.start + self.speed * t * self.direction, self.speed * self.direction, z, z
+
+
+class FigureEightLeader(PlanarCurveLeader):
+    """Lemniscate of Gerono: ``x = c_x + A sin(w t)``, ``y = c_y + (A/2) sin(2 w t)``."""
+
+    def __init__(self, center, amplitude, omega):
+        self.center = np.asarray(center, dtype=float)
+        self.A = float(amplitude)
+        self.omega = float(omega)
+
+    def derivatives(self, t):
+        """Closed-form derivatives."""
+        out = []
+        for order in range(4):
+            w1, w2 = self.omega, 2.0 * self.omega
+            x = self.A * w1 ** order * np.sin(w1 * t + order * np.pi / 2.0)
+            y = 0.5 * self.A * w2 ** order * np.sin(w2 * t + order * np.pi / 2.0)
+            out.append(np.array([x, y]) + (self.center if order == 0 else 0.0))
+        return out
+
+
+def build_leader(params):
+    """Build the leader configured by dotted ``leader.*`` parameters (+ ``robot.*``)."""
+    kind = str(params.get('leader.type', ''))
+    if kind == 'open_loop_wmr':
+        return OpenLoopWMRLeader(RobotParameters.from_params(params), params['leader.u_ad'],
+                                 params.get('leader.initial_pose', [0.0, 0.0, 0.0]),
+                                 float(params['plant.dt']), str(params['plant.integrator']))
+    if kind == 'epitrochoid':
+        return EpitrochoidLeader(params['leader.center'], params['leader.radii'],
+                                 params['leader.omega'], params.get('leader.harmonic', 4.0))
+    if kind == 'line':
+        return LineLeader(params['leader.start'], float(params['leader.heading']),
+                          float(params['leader.speed']))
+    if kind == 'figure_eight':
+        return FigureEightLeader(params['leader.center'], params['leader.amplitude'],
+                                 params['leader.omega'])
+    raise ValueError(f"parameter 'leader.type' must be one of {LEADERS}, not {kind!r}")

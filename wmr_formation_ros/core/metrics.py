@@ -1,0 +1,72 @@
+"""Performance indices of Section 4.2, eqs. (62)-(63), and the other run metrics.
+
+Time series are sampled at the control period; the integral of (62)-(63) is taken
+as the mean over samples ``k = 0 .. K-1`` (rectangle rule over ``[0, T_f)``).
+"""
+
+import math
+
+import numpy as np
+
+SETTLING_THRESHOLD = 0.1  # m, on the formation error norm ||e_i||
+
+METRIC_KEYS = ('rms_e1', 'rms_e2', 'rms_u1', 'rms_u2', 'max_abs_u_applied',
+               'max_abs_u_commanded', 'settling_time_s', 'rms_velocity_estimation_error',
+               'max_w1_norm', 'max_w2_norm', 'final_alpha_m1', 'final_alpha_m2')
+
+
+def rms(x, axis=0):
+    """Eqs. (62)-(63): ``sqrt(1/T_f int |x|^2 dt)`` for uniformly sampled ``x``."""
+    return np.sqrt(np.mean(np.square(x), axis=axis))
+
+
+def settling_time(t, error_norm, threshold=SETTLING_THRESHOLD):
+    """Time after which ``error_norm`` stays below ``threshold`` to the end; None if never."""
+    above = np.nonzero(error_norm >= threshold)[0]
+    if above.size == 0:
+        return float(t[0])
+    last = above[-1]
+    if last == len(t) - 1:
+        return None
+    return float(t[last + 1])
+
+
+def _clean(x):
+    if x is None:
+        return None
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def compute_metrics(series, names):
+    """Metrics per follower and their mean from a time-series dict (see simulation)."""
+    t = series['t']
+    e = series['e']                    # (K, N, 2) true formation error
+    u = series['u']                    # (K, N, 2) applied
+    u_cmd = series['u_commanded']
+    vel_err = series['z_dot_hat'] - series['z_dot']
+    followers = []
+    for i, name in enumerate(names):
+        m = {
+            'name': name,
+            'rms_e1': rms(e[:, i, 0]),
+            'rms_e2': rms(e[:, i, 1]),
+            'rms_u1': rms(u[:, i, 0]),
+            'rms_u2': rms(u[:, i, 1]),
+            'max_abs_u_applied': np.max(np.abs(u[:, i])),
+            'max_abs_u_commanded': np.max(np.abs(u_cmd[:, i])),
+            'settling_time_s': settling_time(t, np.linalg.norm(e[:, i], axis=1)),
+            'rms_velocity_estimation_error': rms(np.linalg.norm(vel_err[:, i], axis=1)),
+            'max_w1_norm': np.max(series['w_norm'][:, i, 0]),
+            'max_w2_norm': np.max(series['w_norm'][:, i, 1]),
+            'final_alpha_m1': series['alpha_m'][-1, i, 0],
+            'final_alpha_m2': series['alpha_m'][-1, i, 1],
+        }
+        followers.append({k: (v if k == 'name' else _clean(v)) for k, v in m.items()})
+    mean = {}
+    for key in METRIC_KEYS:
+        values = [f[key] for f in followers]
+        mean[key] = None if any(v is None for v in values) else float(np.mean(values))
+    return {'followers': followers, 'mean': mean,
+            'duration_s': float(t[-1] - t[0] + (t[1] - t[0] if len(t) > 1 else 0.0)),
+            'samples': int(len(t))}

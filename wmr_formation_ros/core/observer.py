@@ -1,0 +1,120 @@
+"""High-gain observer of Section 3.2: eqs. (21)-(24).
+
+``delta pi_1_dot = pi_2``, ``delta pi_2_dot = -gamma_1 pi_2 - pi_1 + z`` estimates
+``z_hat = pi_1`` and ``z_dot_hat = pi_2 / delta`` (23) for every follower.
+
+Discretization (``observer.discretization``): ``exact`` is the zero-order-hold
+discretization of this linear system (stable for every step, exact for a held
+measurement, used with the real, varying time step of a ROS node); ``euler`` is
+forward Euler as in the paper's simulation.  Both use the newest measurement.
+Initialization (``observer.initialization``): ``zero`` (``pi(0) = 0``, as printed,
+which makes the estimate peak) or ``first_measurement`` (``pi_1 = z(0)``,
+``pi_2 = 0``).  ``observer.velocity_limit`` > 0 saturates each component of
+``pi_2 / delta`` (the usual protection of output feedback against peaking).
+"""
+
+import numpy as np
+
+DISCRETIZATIONS = ('exact', 'euler')
+INITIALIZATIONS = ('zero', 'first_measurement')
+
+
+def zoh_matrices(delta, gamma_1, dt):
+    """Return ``(Phi, Gamma)`` with ``s_k = Phi s_{k-1} + Gamma z_k`` (per robot).
+
+    ``A = [[0, 1/delta], [-1/delta, -gamma_1/delta]]``, ``B = [0, 1/delta]^T``;
+    ``Phi = exp(A dt)`` by the closed form for 2x2 matrices, ``Gamma = A^{-1}(Phi - I)B``.
+    ``delta``, ``gamma_1`` are (N,) arrays; returns (N, 2, 2) and (N, 2).
+    """
+    delta = np.asarray(delta, dtype=float)
+    gamma_1 = np.asarray(gamma_1, dtype=float)
+    n = delta.shape[0]
+    A = np.zeros((n, 2, 2))
+    A[:, 0, 1] = 1.0 / delta
+    A[:, 1, 0] = -1.0 / delta
+    A[:, 1, 1] = -gamma_1 / delta
+    half_trace = -0.5 * gamma_1 / delta
+    det = 1.0 / delta ** 2
+    q = np.sqrt((half_trace ** 2 - det).astype(complex))
+    qt = q * dt
+    small = np.abs(qt) < 1e-8
+    sinhc = np.where(small, dt, np.sinh(qt) / np.where(small, 1.0, q))
+    cosh = np.where(small, 1.0, np.cosh(qt))
+    scale = np.exp(half_trace * dt)
+    c0 = (scale * (cosh - half_trace * sinhc)).real
+    c1 = (scale * sinhc).real
+    Phi = c0[:, None, None] * np.eye(2) + c1[:, None, None] * A
+    # A^{-1} (Phi - I) B, B = (0, 1/delta), A^{-1} = [[-gamma_1 delta, -delta], [delta, 0]]
+    M = Phi - np.eye(2)
+    MB = M[:, :, 1] / delta[:, None]
+    Gamma = np.stack([-gamma_1 * delta * MB[:, 0] - delta * MB[:, 1], delta * MB[:, 0]], axis=-1)
+    return Phi, Gamma
+
+
+class HighGainObserver:
+    """Eqs. (21)-(23) for N followers, each output ``z_i`` in R^2."""
+
+    def __init__(self, n_robots, delta, gamma_1, discretization='exact',
+                 initialization='first_measurement', velocity_limit=0.0):
+        if discretization not in DISCRETIZATIONS:
+            raise ValueError(f"parameter 'observer.discretization' must be one of "
+                             f'{DISCRETIZATIONS}, not {discretization!r}')
+        if initialization not in INITIALIZATIONS:
+            raise ValueError(f"parameter 'observer.initialization' must be one of "
+                             f'{INITIALIZATIONS}, not {initialization!r}')
+        self.delta = np.broadcast_to(np.asarray(delta, dtype=float), (n_robots,)).copy()
+        self.gamma_1 = np.broadcast_to(np.asarray(gamma_1, dtype=float), (n_robots,)).copy()
+        self.discretization = discretization
+        self.initialization = initialization
+        self.velocity_limit = float(velocity_limit)
+        self.pi1 = np.zeros((n_robots, 2))
+        self.pi2 = np.zeros((n_robots, 2))
+        self.initialized = np.zeros(n_robots, dtype=bool)
+        self._cache_dt = None
+
+    def reset(self, z=None, mask=None):
+        """Re-initialize robots in ``mask`` (all by default) on measurement ``z``."""
+        mask = np.ones(self.pi1.shape[0], dtype=bool) if mask is None else mask
+        self.pi2[mask] = 0.0
+        if z is not None and self.initialization == 'first_measurement':
+            self.pi1[mask] = z[mask]
+        else:
+            self.pi1[mask] = 0.0
+        self.initialized[mask] = True
+
+    def _matrices(self, dt):
+        if self._cache_dt != dt:
+            self._cache = zoh_matrices(self.delta, self.gamma_1, dt)
+            self._cache_dt = dt
+        return self._cache
+
+    def update(self, z, dt):
+        """Advance by ``dt`` with the new measurement ``z`` (N, 2); return ``z_dot_hat``.
+
+        A robot seen for the first time is initialized instead of advanced.
+        """
+        fresh = ~self.initialized
+        if fresh.any():
+            self.reset(z, fresh)
+        if dt > 0.0:
+            advance = ~fresh
+            if self.discretization == 'euler':
+                k = dt / self.delta[:, None]
+                pi1 = self.pi1 + k * self.pi2
+                pi2 = self.pi2 + k * (-self.gamma_1[:, None] * self.pi2 - self.pi1 + z)
+            else:
+                Phi, Gamma = self._matrices(dt)
+                pi1 = Phi[:, 0, 0, None] * self.pi1 + Phi[:, 0, 1, None] * self.pi2 \
+                    + Gamma[:, 0, None] * z
+                pi2 = Phi[:, 1, 0, None] * self.pi1 + Phi[:, 1, 1, None] * self.pi2 \
+                    + Gamma[:, 1, None] * z
+            self.pi1 = np.where(advance[:, None], pi1, self.pi1)
+            self.pi2 = np.where(advance[:, None], pi2, self.pi2)
+        return self.rate()
+
+    def rate(self):
+        """``z_dot_hat = pi_2 / delta`` (23), saturated if ``velocity_limit`` > 0."""
+        rate = self.pi2 / self.delta[:, None]
+        if self.velocity_limit > 0.0:
+            rate = np.clip(rate, -self.velocity_limit, self.velocity_limit)
+        return rate

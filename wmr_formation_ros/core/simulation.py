@@ -1,0 +1,178 @@
+"""Offline closed loop: the same core the ROS nodes run, without transport.
+
+One control period of the loop, for step ``k`` at ``t_k = k T_c``:
+the leader gives its reference at ``t_k``; the sensor measures every robot; the
+controller computes voltages from the measurement with ``dt = t_k - t_{k-1}``; the
+plant holds them (zero-order hold) until ``t_{k+1}``.  A lockstep ROS run executes
+exactly this sequence across processes.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import load_parameter_files, node_parameters, scenario_files, WILDCARD
+from .controllers import build_controller
+from .formation import jacobian, output
+from .leader import build_leader
+from .metrics import compute_metrics
+from .model import RobotParameters
+from .plant import PlantOptions, Sensor, SensorOptions, TeamPlant
+from .timing import to_ns
+
+SIMULATOR_NODE = '/plant_simulator'
+LEADER_NODE = '/virtual_leader'
+
+
+def follower_node(name):
+    """Fully qualified name of a robot's follower controller node."""
+    return f'/{name}/follower_controller'
+
+
+class Scenario:
+    """A team configuration merged from ROS 2 parameter files."""
+
+    def __init__(self, files, overrides=None):
+        self.files = [str(f) for f in files]
+        self.merged = load_parameter_files(files)
+        if overrides:
+            self.merged.setdefault(WILDCARD, {}).update(overrides)
+        shared = self.merged.get(WILDCARD, {})
+        if 'robots' not in shared:
+            raise KeyError("parameter 'robots' (list of robot names) is missing")
+        self.robots = [str(r) for r in shared['robots']]
+        if len(set(self.robots)) != len(self.robots) or not self.robots:
+            raise ValueError("parameter 'robots' must be a non-empty list of unique names")
+
+    @classmethod
+    def load(cls, scenario, variant='default', extra=(), overrides=None):
+        """Load a shipped scenario (1, 2, 3 or a file) in the given variant."""
+        return cls(scenario_files(scenario, variant, extra), overrides)
+
+    def simulator_params(self):
+        """Parameters the plant simulator node sees."""
+        return node_parameters(self.merged, SIMULATOR_NODE)
+
+    def leader_params(self):
+        """Parameters the virtual leader node sees."""
+        return node_parameters(self.merged, LEADER_NODE)
+
+    def follower_params(self, name):
+        """Parameters one follower controller node sees."""
+        return node_parameters(self.merged, follower_node(name))
+
+    @property
+    def duration(self):
+        """Run length ``T_f`` in seconds."""
+        return float(self.merged[WILDCARD]['scenario_duration'])
+
+    def initial_poses(self):
+        """Initial poses (N, 3) from ``initial_poses.<robot>``."""
+        params = self.simulator_params()
+        poses = []
+        for name in self.robots:
+            key = f'initial_poses.{name}'
+            if key not in params:
+                raise KeyError(f'missing parameter {key!r}')
+            pose = np.asarray(params[key], dtype=float)
+            if pose.shape != (3,) or not np.all(np.isfinite(pose)):
+                raise ValueError(f'parameter {key!r} must be 3 finite numbers [x, y, phi]')
+            poses.append(pose)
+        return np.array(poses)
+
+    def formation(self):
+        """Formation vectors ``rho`` (N,), ``theta`` (N,) of the followers."""
+        rho = [float(self.follower_params(n)['formation.rho']) for n in self.robots]
+        theta = [float(self.follower_params(n)['formation.theta']) for n in self.robots]
+        return np.array(rho), np.array(theta)
+
+
+class World:
+    """The simulated robots and their pose sensor, as the plant simulator node runs them."""
+
+    def __init__(self, params, initial_poses):
+        self.robot = RobotParameters.from_params(params)
+        self.plant = TeamPlant(self.robot, PlantOptions.from_params(params), initial_poses,
+                               float(params['voltage_limit']))
+        self.sensor = Sensor(SensorOptions.from_params(params))
+
+    def measure(self):
+        """Noisy poses of all robots (N, 3)."""
+        return self.sensor.measure(self.plant.p)
+
+    def advance(self, u, duration):
+        """Hold ``u`` for ``duration``; return the applied (saturated) voltages."""
+        return self.plant.advance(u, duration)
+
+
+@dataclass
+class RunResult:
+    """Time series (dict of arrays, leading axis time) and metrics of one run."""
+
+    series: dict
+    metrics: dict
+    robots: list
+    controller: str
+
+
+def _team_controller(scenario, kind):
+    """One vectorized controller when all followers share their gains."""
+    rho, theta = scenario.formation()
+    views = [scenario.follower_params(n) for n in scenario.robots]
+    strip = [{k: v for k, v in view.items() if not k.startswith('formation.')} for view in views]
+    if any(s != strip[0] for s in strip[1:]):
+        raise ValueError('the offline simulator needs identical gains for all followers '
+                         '(only formation.* may differ)')
+    return build_controller(views[0], rho, theta, kind)
+
+
+def simulate(scenario, controller=None, duration=None, progress=None):
+    """Run the closed loop offline; returns a :class:`RunResult`."""
+    sim_params = scenario.simulator_params()
+    ctrl = _team_controller(scenario, controller)
+    leader = build_leader(scenario.leader_params())
+    world = World(sim_params, scenario.initial_poses())
+    period_ns = to_ns(float(sim_params['control_period']))
+    duration = scenario.duration if duration is None else float(duration)
+    steps = int(round(duration * 1e9 / period_ns))
+    n = len(scenario.robots)
+    keys2 = ('u', 'u_commanded', 'e', 'e_measured', 'z', 'z_dot', 'z_dot_hat', 'v', 'v_hat',
+             'w_norm', 'alpha_m', 'error_signal')
+    series = {k: np.empty((steps, n, 2)) for k in keys2}
+    series.update(t=np.empty(steps), pose=np.empty((steps, n, 3)),
+                  pose_measured=np.empty((steps, n, 3)), leader=np.empty((steps, 3)),
+                  leader_dot=np.empty((steps, 3)), leader_ddot=np.empty((steps, 3)))
+    period = period_ns * 1e-9
+    ticker = progress(steps) if progress else None
+    for k in range(steps):
+        t = k * period_ns * 1e-9
+        ref = leader.reference(t)
+        measured = world.measure()
+        out = ctrl.step(measured, ref.z, ref.z_dot, ref.z_ddot, period if k else 0.0)
+        p_true, v_true = world.plant.p.copy(), world.plant.v.copy()
+        z_true = output(p_true, ctrl.rho, ctrl.theta)
+        J_true = jacobian(p_true, ctrl.rho, ctrl.theta)
+        applied = world.advance(out.u, period)
+        series['t'][k] = t
+        series['pose'][k] = p_true
+        series['pose_measured'][k] = measured
+        series['leader'][k], series['leader_dot'][k] = ref.p, ref.p_dot
+        series['leader_ddot'][k] = ref.p_ddot
+        series['u'][k] = applied
+        series['u_commanded'][k] = out.u_commanded
+        series['e'][k] = z_true - ref.z
+        series['e_measured'][k] = out.e
+        series['z'][k] = z_true
+        series['z_dot'][k] = np.einsum('nij,nj->ni', J_true, v_true)
+        series['z_dot_hat'][k] = out.z_dot_hat
+        series['v'][k] = v_true
+        series['v_hat'][k] = out.v_hat
+        series['w_norm'][k] = out.w_norm
+        series['alpha_m'][k] = out.alpha_m
+        series['error_signal'][k] = out.error_signal
+        if ticker is not None:
+            ticker.update(1)
+    if ticker is not None:
+        ticker.close()
+    metrics = compute_metrics(series, scenario.robots)
+    return RunResult(series, metrics, list(scenario.robots), ctrl.name)
