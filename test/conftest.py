@@ -1,0 +1,99 @@
+"""
+Shared pytest configuration: isolate every ROS 2 participant.
+
+At import time the pytest process itself gets a session-unique
+``ROS_DOMAIN_ID``, ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and a private
+``ROS_LOG_DIR`` so that in-process rclpy tests cannot talk to anything else
+on the machine.  Tests that start subprocesses should use the ``ros_env``
+fixture (or :func:`make_ros_env`), which hands out a different domain per
+test.
+"""
+
+import atexit
+import itertools
+import os
+from pathlib import Path
+import shutil
+import sys
+import tempfile
+
+import pytest
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
+# Valid ROS 2 domain IDs that are safe on Linux for any number of
+# participants are 0..101; 0 (the default domain) is avoided.
+_DOMAIN_MIN = 1
+_DOMAIN_MAX = 101
+_DOMAIN_COUNT = _DOMAIN_MAX - _DOMAIN_MIN + 1
+
+# Offset derived from the pid so that concurrent pytest sessions are
+# unlikely to share domains; the session domain is the first one and each
+# test gets the next one, so no two tests of a session collide (for up to
+# 100 tests that use ``ros_env``; beyond that domains are reused in order).
+_OFFSET = os.getpid() % _DOMAIN_COUNT
+_counter = itertools.count(1)
+
+
+def _domain(index):
+    return _DOMAIN_MIN + (_OFFSET + index) % _DOMAIN_COUNT
+
+
+SESSION_DOMAIN_ID = _domain(0)
+
+
+def next_domain_id():
+    """Return a domain ID not used before by this session (nor by it)."""
+    index = next(_counter) % _DOMAIN_COUNT
+    if index == 0:  # wrapped around: skip the session's own domain
+        index = next(_counter) % _DOMAIN_COUNT
+    return _domain(index)
+
+
+def _isolate_process_env():
+    os.environ['ROS_DOMAIN_ID'] = str(SESSION_DOMAIN_ID)
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    os.environ.pop('ROS_LOCALHOST_ONLY', None)  # deprecated, conflicts
+    os.environ.pop('ROS_STATIC_PEERS', None)
+    log_dir = tempfile.mkdtemp(prefix='wmr_formation_ros_ros_log_')
+    atexit.register(shutil.rmtree, log_dir, True)
+    os.environ['ROS_LOG_DIR'] = log_dir
+    os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
+
+
+_isolate_process_env()
+
+
+def make_ros_env(log_dir, domain_id=None, base=None):
+    """
+    Build an environment for a ROS 2 subprocess.
+
+    :param log_dir: directory used as ``ROS_LOG_DIR`` (created if needed)
+    :param domain_id: ``ROS_DOMAIN_ID``; a fresh one when ``None``
+    :param base: environment to start from (default ``os.environ``)
+    :returns: a new ``dict``
+    """
+    env = dict(os.environ if base is None else base)
+    log_dir = Path(log_dir)
+    log_dir.mkdir(parents=True, exist_ok=True)
+    env['ROS_DOMAIN_ID'] = str(next_domain_id() if domain_id is None else domain_id)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env.pop('ROS_LOCALHOST_ONLY', None)
+    env.pop('ROS_STATIC_PEERS', None)
+    env['ROS_LOG_DIR'] = str(log_dir)
+    if not env.get('AMENT_PREFIX_PATH'):
+        env['AMENT_PREFIX_PATH'] = sys.prefix
+    env['PYTHONUNBUFFERED'] = '1'
+    return env
+
+
+@pytest.fixture
+def ros_env(tmp_path):
+    """Environment dict for ROS 2 subprocesses, with a test-unique domain."""
+    return make_ros_env(tmp_path / 'ros_log')
+
+
+@pytest.fixture
+def repo_root():
+    """Absolute path of the source tree."""
+    return REPO_ROOT

@@ -1,0 +1,1 @@
+"""Formation control of wheeled mobile robots for ROS 2 Jazzy."""

@@ -1,0 +1,1 @@
+"""ROS 2 nodes (virtual leader, follower controller, plant simulator)."""
