@@ -11,6 +11,9 @@
     observer:
       discretization: exact     # ZOH-exact observer update for the real, varying step (item 7)
       initialization: first_measurement   # pi_1(0) = z(0): no peaking at start (item 7)
+    proposed:
+      omega: [1.1, 1.1]         # condition (55) requires lambda_min(Omega) > 1 (item 4)
     comparison:
+      omega: [1.1, 1.1]         # same adaptive law (32) for the comparison (item 4)
       input_map: generalized    # (60) is written in the pseudo-velocity coordinates (item 5)
       nn_sign: -1.0             # the NN compensates, consistent with (31) (item 5)

@@ -1,4 +1,5 @@
-"""Load the package's ROS 2 parameter files without ROS.
+"""
+Load the package's ROS 2 parameter files without ROS.
 
 The scenarios ship as ordinary ROS 2 parameter files (``config/*.yaml``) so that the
 nodes load them with ``--params-file``.  The offline simulator reads the very same
@@ -17,7 +18,8 @@ WILDCARD = '/**'
 
 
 def config_dir():
-    """Return the directory holding the shipped parameter files.
+    """
+    Return the directory holding the shipped parameter files.
 
     An installed package (``colcon build`` or ``pip install .`` into an ament prefix)
     finds them through the ament index; a source checkout (``pip install -e .``)
@@ -85,7 +87,8 @@ def node_parameters(merged, node_fqn):
 
 
 def scenario_files(scenario, variant='default', extra=()):
-    """Return the ordered parameter files for a scenario.
+    """
+    Return the ordered parameter files for a scenario.
 
     ``variant='paper'`` loads the printed values only; ``'default'`` adds
     ``corrections.yaml`` (docs/paper_notes.md).  ``extra`` files come last.

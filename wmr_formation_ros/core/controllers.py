@@ -1,4 +1,5 @@
-"""Formation controllers: the proposed law (13), (29)-(33) and the comparison (60)-(61).
+"""
+Formation controllers: the proposed law (13), (29)-(33) and the comparison (60)-(61).
 
 Both run the high-gain observer (21)-(24) on the formation output (9), an RBF
 network (16)-(17) with adaptive law (31) and a robust term ``H alpha_M_hat`` with
@@ -60,16 +61,16 @@ class AdaptiveGains:
     @classmethod
     def parse(cls, params, prefix):
         """Read ``<prefix>.delta`` ... from dotted parameters, validating each."""
-        return dict(
-            delta=float(_positive(params, prefix + 'delta')),
-            gamma_1=float(_positive(params, prefix + 'gamma_1')),
-            gamma_w=_positive(params, prefix + 'gamma_w') * np.ones(2),
-            sigma_w=_positive(params, prefix + 'sigma_w', allow_zero=True) * np.ones(2),
-            gamma_alpha=float(_positive(params, prefix + 'gamma_alpha', allow_zero=True)),
-            omega=_positive(params, prefix + 'omega', allow_zero=True) * np.ones(2),
-            eps_alpha=_positive(params, prefix + 'eps_alpha') * np.ones(2),
-            alpha_m0=_vec2(params, prefix + 'alpha_m0'),
-            alpha_m_initial=_vec2(params, prefix + 'alpha_m_initial'))
+        return {
+            'delta': float(_positive(params, prefix + 'delta')),
+            'gamma_1': float(_positive(params, prefix + 'gamma_1')),
+            'gamma_w': _positive(params, prefix + 'gamma_w') * np.ones(2),
+            'sigma_w': _positive(params, prefix + 'sigma_w', allow_zero=True) * np.ones(2),
+            'gamma_alpha': float(_positive(params, prefix + 'gamma_alpha', allow_zero=True)),
+            'omega': _positive(params, prefix + 'omega', allow_zero=True) * np.ones(2),
+            'eps_alpha': _positive(params, prefix + 'eps_alpha') * np.ones(2),
+            'alpha_m0': _vec2(params, prefix + 'alpha_m0'),
+            'alpha_m_initial': _vec2(params, prefix + 'alpha_m_initial')}
 
 
 @dataclass(frozen=True)
@@ -171,7 +172,8 @@ def matvec(A, x):
 
 
 class FormationController:
-    """State and shared machinery of both control laws for N followers.
+    """
+    State and shared machinery of both control laws for N followers.
 
     ``rho``, ``theta`` (N,) are the formation vectors; ``nominal`` the model the
     controller believes (used for the decoupling matrix of the proposed law).
@@ -235,7 +237,8 @@ class FormationController:
         if dt <= 0.0:
             return
         gw = g.gamma_w[None, :, None]
-        self.w += dt * gw * (xi[:, None, :] * signal[:, :, None] - g.sigma_w[None, :, None] * self.w)
+        self.w += dt * gw * (xi[:, None, :] * signal[:, :, None]
+                             - g.sigma_w[None, :, None] * self.w)
         self.alpha += dt * g.gamma_alpha * (H * signal - g.omega * (self.alpha - g.alpha_m0))
 
     def _finish(self, u_cmd, p, z, e, z_dot_hat, v_hat, signal):

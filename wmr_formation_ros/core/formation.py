@@ -1,4 +1,5 @@
-"""Leader-follower formation output of Section 2.5: eqs. (9), (10), (12).
+"""
+Leader-follower formation output of Section 2.5: eqs. (9), (10), (12).
 
 The output of follower i is the point its formation vector ``q = (rho, theta)``
 places on the leader, ``z = h(p) = (x + rho cos(phi + theta), y + rho sin(phi + theta))``
@@ -45,12 +46,14 @@ def output_rate(p, v, rho, theta, drho=0.0, dtheta=0.0):
     rate = np.einsum('...ij,...j->...i', J, v)
     if np.any(drho) or np.any(dtheta):
         R = formation_rate_matrix(p, rho, theta)
-        rate = rate + np.einsum('...ij,...j->...i', R, np.stack(np.broadcast_arrays(drho, dtheta), -1))
+        dq = np.stack(np.broadcast_arrays(drho, dtheta), -1)
+        rate = rate + np.einsum('...ij,...j->...i', R, dq)
     return rate
 
 
 def drift(p, v, rho, theta, drho=0.0, dtheta=0.0, ddrho=0.0, ddtheta=0.0):
-    """Velocity-dependent part of ``z_ddot`` (``z_ddot = drift + J v_dot``).
+    """
+    Velocity-dependent part of ``z_ddot`` (``z_ddot = drift + J v_dot``).
 
     For a constant formation this is ``L_f^2 h = J_dot v`` of (12):
     ``phi_dot * (-sin(phi) v1 - rho cos(psi) v2, cos(phi) v1 - rho sin(psi) v2)``,
@@ -67,8 +70,10 @@ def drift(p, v, rho, theta, drho=0.0, dtheta=0.0, ddrho=0.0, ddtheta=0.0):
     a0 = -np.sin(phi) * v2 * v1 + (-drho * s - rho * c * dpsi) * v2
     a1 = np.cos(phi) * v2 * v1 + (drho * c - rho * s * dpsi) * v2
     # d/dt (R q_dot) = rho_ddot c1 + rho_dot c1_dot + theta_ddot c2 + theta_dot c2_dot
-    a0 = a0 + ddrho * c - drho * s * dpsi - ddtheta * rho * s - dtheta * (drho * s + rho * c * dpsi)
-    a1 = a1 + ddrho * s + drho * c * dpsi + ddtheta * rho * c + dtheta * (drho * c - rho * s * dpsi)
+    a0 = (a0 + ddrho * c - drho * s * dpsi - ddtheta * rho * s
+          - dtheta * (drho * s + rho * c * dpsi))
+    a1 = (a1 + ddrho * s + drho * c * dpsi + ddtheta * rho * c
+          + dtheta * (drho * c - rho * s * dpsi))
     return np.stack([a0, a1], axis=-1)
 
 

@@ -1,4 +1,5 @@
-"""Virtual leaders: reference ``p_d, p_d_dot, p_d_ddot`` satisfying Assumption 1.
+"""
+Virtual leaders: reference ``p_d, p_d_dot, p_d_ddot`` satisfying Assumption 1.
 
 Every leader implements :meth:`Leader.reference` which returns a :class:`Reference`
 at a time ``t`` (s).  Analytic leaders evaluate closed forms; the open-loop WMR
@@ -12,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .model import kinematics, reduced_acceleration, RobotParameters
+from .plant import PlantOptions, TeamPlant
 
 LEADERS = ('open_loop_wmr', 'epitrochoid', 'line', 'figure_eight')
 
@@ -27,7 +29,7 @@ class Reference:
 
     @property
     def z(self):
-        """Desired output ``z_d = (x_d, y_d)``."""
+        """Return the desired output ``z_d = (x_d, y_d)``."""
         return self.p[:2]
 
     @property
@@ -54,12 +56,13 @@ class Leader:
         """Return to t = 0."""
 
     def reference(self, t):
-        """Reference at time ``t`` (s)."""
+        """Return the reference at time ``t`` (s)."""
         raise NotImplementedError
 
 
 class OpenLoopWMRLeader(Leader):
-    """Scenario 1's leader: the WMR model (1), (6)-(7) under constant voltages ``u_ad``.
+    """
+    Scenario 1's leader: the WMR model (1), (6)-(7) under constant voltages ``u_ad``.
 
     Integrated with the plant's integrator and step.  By default the leader is the
     nominal model without friction (57) and disturbance (58): a virtual leader is
@@ -70,30 +73,24 @@ class OpenLoopWMRLeader(Leader):
         self.robot = robot
         self.u = np.asarray(u_ad, dtype=float).reshape(1, 2)
         self.initial_pose = np.asarray(initial_pose, dtype=float).reshape(1, 3)
-        self.dt = float(dt)
-        self.integrator = integrator
+        # the leader is a one-robot plant without friction and disturbance
+        self.options = PlantOptions(integrator, float(dt), 'derived', 0.0, 0.0, 0.0, 0.0)
         self.reset()
 
     def reset(self):
         """Back to the initial pose at rest."""
         self.t = 0.0
-        self.p = self.initial_pose.copy()
-        self.v = np.zeros((1, 2))
+        self.plant = TeamPlant(self.robot, self.options, self.initial_pose, np.inf)
 
-    def _deriv(self, p, v):
-        return kinematics(p, v), reduced_acceleration(self.robot, v, self.u, np.zeros((1, 2)))
+    @property
+    def p(self):
+        """Return the current leader pose (1, 3)."""
+        return self.plant.p
 
-    def _step(self, h):
-        p, v = self.p, self.v
-        k1p, k1v = self._deriv(p, v)
-        if self.integrator == 'euler':
-            self.p, self.v = p + h * k1p, v + h * k1v
-            return
-        k2p, k2v = self._deriv(p + 0.5 * h * k1p, v + 0.5 * h * k1v)
-        k3p, k3v = self._deriv(p + 0.5 * h * k2p, v + 0.5 * h * k2v)
-        k4p, k4v = self._deriv(p + h * k3p, v + h * k3v)
-        self.p = p + h / 6.0 * (k1p + 2 * k2p + 2 * k3p + k4p)
-        self.v = v + h / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
+    @property
+    def v(self):
+        """Return the current leader pseudo-velocity (1, 2)."""
+        return self.plant.v
 
     def steady_state_velocity(self):
         """Closed-form steady ``(v_1, v_2)`` of (6) without friction and disturbance."""
@@ -112,14 +109,11 @@ class OpenLoopWMRLeader(Leader):
         """Integrate to ``t`` in steps of at most ``dt`` and return the reference."""
         if t < self.t - 1e-12:
             raise ValueError(f'open-loop leader cannot go back in time ({t} < {self.t})')
-        remaining = t - self.t
-        if remaining > 0.0:
-            n = max(1, int(np.ceil(remaining / self.dt - 1e-9)))
-            h = remaining / n
-            for _ in range(n):
-                self._step(h)
+        if t > self.t:
+            self.plant.advance(self.u, t - self.t)
         self.t = t
-        dp, dv = self._deriv(self.p, self.v)
+        dp = kinematics(self.p, self.v)
+        dv = reduced_acceleration(self.robot, self.v, self.u, np.zeros((1, 2)))
         phi, phid = self.p[0, 2], self.v[0, 1]
         v1, v1d = self.v[0, 0], dv[0, 0]
         ddp = np.array([v1d * np.cos(phi) - v1 * phid * np.sin(phi),
@@ -128,7 +122,8 @@ class OpenLoopWMRLeader(Leader):
 
 
 class PlanarCurveLeader(Leader):
-    """A leader moving forward along a smooth curve; heading is its tangent.
+    """
+    A leader moving forward along a smooth curve; heading is its tangent.
 
     Subclasses implement :meth:`derivatives` returning position and its first three
     time derivatives, each (2,).  ``phi = atan2(y', x')`` and its derivatives follow,

@@ -1,4 +1,5 @@
-"""Performance indices of Section 4.2, eqs. (62)-(63), and the other run metrics.
+"""
+Performance indices of Section 4.2, eqs. (62)-(63), and the other run metrics.
 
 Time series are sampled at the control period; the integral of (62)-(63) is taken
 as the mean over samples ``k = 0 .. K-1`` (rectangle rule over ``[0, T_f)``).

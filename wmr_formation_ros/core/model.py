@@ -1,4 +1,5 @@
-"""The wheeled mobile robot model of Section 2.2: eqs. (1)-(7) and (57)-(58).
+"""
+The wheeled mobile robot model of Section 2.2: eqs. (1)-(7) and (57)-(58).
 
 State of robot i: pose ``p = (x, y, phi)`` of the axle midpoint and pseudo-velocity
 ``v = (v_1, v_2)`` (linear, angular).  Inputs are the wheel voltages
@@ -108,7 +109,8 @@ def disturbance(t, amplitude, frequency, n_robots):
 
 
 def force_map_matrix(params, force_map):
-    """Matrix mapping F and tau_d of (2) into (6) (docs/paper_notes.md, item 3).
+    """
+    Matrix mapping F and tau_d of (2) into (6) (docs/paper_notes.md, item 3).
 
     ``derived``: ``G^T B = B_bar``, what projecting (5) with ``G^T`` gives;
     ``printed``: ``B_bar^T``, as written below (6); ``direct``: identity, i.e. (57)
@@ -124,7 +126,7 @@ def force_map_matrix(params, force_map):
 
 
 def C_bar(params, v):
-    """Reduced Coriolis and back-EMF matrix ``C_bar(p, p_dot)`` of (7); (N, 2, 2)."""
+    """Return the reduced Coriolis and back-EMF matrix of (7); (N, 2, 2)."""
     k = 2.0 * params.K2 / params.r ** 2
     w = params.m_c * params.d * v[..., 1]
     C = np.empty(v.shape[:-1] + (2, 2))
@@ -136,7 +138,8 @@ def C_bar(params, v):
 
 
 def reduced_acceleration(params, v, u, generalized_disturbance):
-    """Eq. (6) solved for ``v_dot``.
+    """
+    Solve eq. (6) for ``v_dot``.
 
     ``M_bar v_dot = K_1 B_bar u - C_bar v - (F_bar + tau_bar_d)``, with the mapped
     friction and disturbance ``F_bar + tau_bar_d`` given as ``generalized_disturbance``.
@@ -152,7 +155,8 @@ def reduced_acceleration(params, v, u, generalized_disturbance):
 
 
 def full_model_acceleration(params, p, p_dot, u, F, tau_d):
-    """Solve the constrained model (2)-(5) for ``p_ddot`` (for testing (6)-(7)).
+    """
+    Solve the constrained model (2)-(5) for ``p_ddot`` (for testing (6)-(7)).
 
     ``M p_ddot + C p_dot + B F + B tau_d = B (K_1 u - K_2 X_T v) - A^T lambda`` with
     ``A p_ddot + A_dot p_dot = 0``, solved jointly for ``(p_ddot, lambda)``.  One

@@ -1,4 +1,5 @@
-"""High-gain observer of Section 3.2: eqs. (21)-(24).
+"""
+High-gain observer of Section 3.2: eqs. (21)-(24).
 
 ``delta pi_1_dot = pi_2``, ``delta pi_2_dot = -gamma_1 pi_2 - pi_1 + z`` estimates
 ``z_hat = pi_1`` and ``z_dot_hat = pi_2 / delta`` (23) for every follower.
@@ -20,7 +21,8 @@ INITIALIZATIONS = ('zero', 'first_measurement')
 
 
 def zoh_matrices(delta, gamma_1, dt):
-    """Return ``(Phi, Gamma)`` with ``s_k = Phi s_{k-1} + Gamma z_k`` (per robot).
+    """
+    Return ``(Phi, Gamma)`` with ``s_k = Phi s_{k-1} + Gamma z_k`` (per robot).
 
     ``A = [[0, 1/delta], [-1/delta, -gamma_1/delta]]``, ``B = [0, 1/delta]^T``;
     ``Phi = exp(A dt)`` by the closed form for 2x2 matrices, ``Gamma = A^{-1}(Phi - I)B``.
@@ -89,7 +91,8 @@ class HighGainObserver:
         return self._cache
 
     def update(self, z, dt):
-        """Advance by ``dt`` with the new measurement ``z`` (N, 2); return ``z_dot_hat``.
+        """
+        Advance by ``dt`` with the new measurement ``z`` (N, 2); return ``z_dot_hat``.
 
         A robot seen for the first time is initialized instead of advanced.
         """

@@ -1,4 +1,5 @@
-"""Team plant: the true robots, integrated finer than the control period.
+"""
+Team plant: the true robots, integrated finer than the control period.
 
 The voltages are held constant over a control period (zero-order hold) while the
 plant (1), (6)-(7) with friction (57) and disturbance (58) is integrated with a
@@ -72,7 +73,8 @@ class SensorOptions:
 
 
 class Sensor:
-    """Seeded Gaussian pose sensor; the heading is reported as a unit quaternion.
+    """
+    Seeded Gaussian pose sensor; the heading is reported as a unit quaternion.
 
     The measured yaw goes through the same quaternion encoding a ``PoseStamped``
     uses, so offline runs and ROS runs see bit-identical measurements.
@@ -120,7 +122,8 @@ def _advance_numpy(robot, force, options, p, v, u, t0, nsteps, dt):
 
 
 def _deriv_scalar(c, p0, p1, p2, v0, v1, u0, u1, t, out):
-    """Scalar right-hand side of (1), (6)-(7), (57)-(58) for one robot (numba kernel).
+    """
+    Scalar right-hand side of (1), (6)-(7), (57)-(58) for one robot (numba kernel).
 
     ``c = [m, I, K_1, 2 K_2 / r^2, m_c d, b, r, viscous, coulomb, amplitude,
     frequency, map00, map01, map10, map11]``; mirrors :func:`_derivative_numpy`.
@@ -204,7 +207,7 @@ class TeamPlant:
 
     @property
     def n_robots(self):
-        """Number of robots."""
+        """Return the number of robots."""
         return self.p.shape[0]
 
     def saturate(self, u):
@@ -212,7 +215,8 @@ class TeamPlant:
         return np.clip(u, -self.voltage_limit, self.voltage_limit)
 
     def advance(self, u, duration):
-        """Hold voltages ``u`` (N, 2) for ``duration`` seconds; returns applied voltages.
+        """
+        Hold voltages ``u`` (N, 2) for ``duration`` seconds; returns applied voltages.
 
         The duration is split into ``ceil(duration / plant.dt)`` equal substeps.
         """

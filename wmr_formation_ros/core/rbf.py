@@ -1,4 +1,5 @@
-"""Radial basis function network of eqs. (16)-(17).
+"""
+Radial basis function network of eqs. (16)-(17).
 
 Output k of follower i is ``w_k^T xi_k(x_hat)`` with Gaussian basis
 ``xi_kj(x) = exp(-||x - mu_kj||^2 / c_kj^2)`` over the state ``x_hat = (x, y, phi,

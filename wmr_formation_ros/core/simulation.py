@@ -1,4 +1,5 @@
-"""Offline closed loop: the same core the ROS nodes run, without transport.
+"""
+Offline closed loop: the same core the ROS nodes run, without transport.
 
 One control period of the loop, for step ``k`` at ``t_k = k T_c``:
 the leader gives its reference at ``t_k``; the sensor measures every robot; the
@@ -67,7 +68,7 @@ class Scenario:
         return float(self.merged[WILDCARD]['scenario_duration'])
 
     def initial_poses(self):
-        """Initial poses (N, 3) from ``initial_poses.<robot>``."""
+        """Return the initial poses (N, 3) from ``initial_poses.<robot>``."""
         params = self.simulator_params()
         poses = []
         for name in self.robots:
@@ -81,7 +82,7 @@ class Scenario:
         return np.array(poses)
 
     def formation(self):
-        """Formation vectors ``rho`` (N,), ``theta`` (N,) of the followers."""
+        """Return the formation vectors ``rho`` (N,), ``theta`` (N,) of the followers."""
         rho = [float(self.follower_params(n)['formation.rho']) for n in self.robots]
         theta = [float(self.follower_params(n)['formation.theta']) for n in self.robots]
         return np.array(rho), np.array(theta)

@@ -1,4 +1,5 @@
-"""Integer-nanosecond time base shared by the offline loop and the ROS nodes.
+"""
+Integer-nanosecond time base shared by the offline loop and the ROS nodes.
 
 Stamps are integers in nanoseconds (as ``builtin_interfaces/Time``); every time
 step is computed as a difference of stamps, so an offline run and a lockstep ROS
