@@ -50,6 +50,34 @@ class Scenario:
         """Load a shipped scenario (1, 2, 3 or a file) in the given variant."""
         return cls(scenario_files(scenario, variant, extra), overrides)
 
+    def replicated(self, n_robots, spacing=2.0):
+        """
+        Return a copy with ``n_robots`` followers (for scaling studies).
+
+        Follower j takes the formation vector and initial pose of follower
+        ``j mod N`` of this scenario, its initial pose shifted by ``spacing`` metres
+        per copy along -x so the robots do not coincide.
+        """
+        out = Scenario.__new__(Scenario)
+        out.files = list(self.files)
+        out.merged = {k: dict(v) for k, v in self.merged.items()
+                      if not k.endswith('/follower_controller')}
+        base = self.robots
+        poses = self.initial_poses()
+        names = [f'follower_{j + 1}' for j in range(n_robots)]
+        out.merged[WILDCARD]['robots'] = names
+        sim = out.merged.setdefault(SIMULATOR_NODE, {})
+        for key in [k for k in sim if k.startswith('initial_poses.')]:
+            del sim[key]
+        for j, name in enumerate(names):
+            src = base[j % len(base)]
+            pose = poses[j % len(base)].copy()
+            pose[0] -= spacing * (j // len(base))
+            sim[f'initial_poses.{name}'] = pose.tolist()
+            out.merged[follower_node(name)] = dict(self.merged.get(follower_node(src), {}))
+        out.robots = names
+        return out
+
     def simulator_params(self):
         """Parameters the plant simulator node sees."""
         return node_parameters(self.merged, SIMULATOR_NODE)
