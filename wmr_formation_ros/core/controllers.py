@@ -167,8 +167,10 @@ def inv2(A):
 
 def matvec(A, x):
     """Batched ``A @ x`` for (N, 2, 2) and (N, 2)."""
-    return np.stack([A[..., 0, 0] * x[..., 0] + A[..., 0, 1] * x[..., 1],
-                     A[..., 1, 0] * x[..., 0] + A[..., 1, 1] * x[..., 1]], axis=-1)
+    out = np.empty(A.shape[:-1])
+    out[..., 0] = A[..., 0, 0] * x[..., 0] + A[..., 0, 1] * x[..., 1]
+    out[..., 1] = A[..., 1, 0] * x[..., 0] + A[..., 1, 1] * x[..., 1]
+    return out
 
 
 class FormationController:
@@ -201,6 +203,11 @@ class FormationController:
         # constant part of D_hat^{-1} = B_bar^{-1} M_bar J^{-1} / K_1 (12), (13)
         self._input_gain = np.linalg.solve(nominal.B_bar, nominal.M_bar) / nominal.K1
 
+    @property
+    def formation_moving(self):
+        """Return True while any formation vector changes (non-zero q_dot or q_ddot)."""
+        return bool(self.formation_rates.any())
+
     def reset(self, mask=None, adaptation=False):
         """Forget the observer (and optionally the adaptive estimates) of ``mask``."""
         mask = np.ones(self.n, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
@@ -225,9 +232,9 @@ class FormationController:
         J = jacobian(p, self.rho, self.theta)
         Jinv = inv2(J)
         rate = z_dot_hat
-        q = self.formation_rates
-        if np.any(q[:, :2]):
-            rate = z_dot_hat - matvec(formation_rate_matrix(p, self.rho, self.theta), q[:, :2])
+        if self.formation_moving:
+            R = formation_rate_matrix(p, self.rho, self.theta)
+            rate = z_dot_hat - matvec(R, self.formation_rates[:, :2])
         v_hat = matvec(Jinv, rate)
         return p, z, z_dot_hat, J, Jinv, v_hat
 
@@ -242,8 +249,9 @@ class FormationController:
         self.alpha += dt * g.gamma_alpha * (H * signal - g.omega * (self.alpha - g.alpha_m0))
 
     def _finish(self, u_cmd, p, z, e, z_dot_hat, v_hat, signal):
-        bad = ~np.all(np.isfinite(u_cmd), axis=1)
-        u = np.clip(np.where(bad[:, None], 0.0, u_cmd), -self.voltage_limit, self.voltage_limit)
+        u = np.clip(u_cmd, -self.voltage_limit, self.voltage_limit)
+        if not np.isfinite(u).all():  # a non-finite command never reaches a motor
+            u[~np.isfinite(u).all(axis=1)] = 0.0
         return ControlOutput(u=u, u_commanded=u_cmd, z=z, e=e, z_dot_hat=z_dot_hat, v_hat=v_hat,
                              error_signal=signal, w_norm=np.linalg.norm(self.w, axis=2),
                              alpha_m=self.alpha.copy())
@@ -273,7 +281,10 @@ class ProposedController(FormationController):
         eta = (z_d_ddot - g.k_p * ef_hat - g.lambda_p * sech2 * e_dot_hat - nn
                - H * self.alpha)                                 # (30)
         q = self.formation_rates
-        a = drift(p, v_hat, self.rho, self.theta, q[:, 0], q[:, 1], q[:, 2], q[:, 3])
+        if self.formation_moving:
+            a = drift(p, v_hat, self.rho, self.theta, q[:, 0], q[:, 1], q[:, 2], q[:, 3])
+        else:
+            a = drift(p, v_hat, self.rho, self.theta)
         u_cmd = matvec(self._input_gain @ Jinv, eta - a)         # (13), D_hat^{-1}(eta - L_f^2 h)
         self._adapt(xi, ef_hat, H, dt)                            # (31), (32)
         return self._finish(u_cmd, p, z, e, z_dot_hat, v_hat, ef_hat)

@@ -14,7 +14,10 @@ import numpy as np
 def output(p, rho, theta):
     """Eq. (9): ``z = h(p)``; ``p`` (N, 3), ``rho``/``theta`` (N,) -> (N, 2)."""
     psi = p[..., 2] + theta
-    return np.stack([p[..., 0] + rho * np.cos(psi), p[..., 1] + rho * np.sin(psi)], axis=-1)
+    z = np.empty(p.shape[:-1] + (2,))
+    z[..., 0] = p[..., 0] + rho * np.cos(psi)
+    z[..., 1] = p[..., 1] + rho * np.sin(psi)
+    return z
 
 
 def jacobian(p, rho, theta):
@@ -64,8 +67,14 @@ def drift(p, v, rho, theta, drho=0.0, dtheta=0.0, ddrho=0.0, ddtheta=0.0):
     phi = p[..., 2]
     psi = phi + theta
     v1, v2 = v[..., 0], v[..., 1]
-    dpsi = v2 + dtheta
     s, c = np.sin(psi), np.cos(psi)
+    out = np.empty(np.broadcast_shapes(np.shape(phi), np.shape(rho)) + (2,))
+    if not (np.any(drho) or np.any(dtheta) or np.any(ddrho) or np.any(ddtheta)):
+        # constant formation: L_f^2 h = phi_dot (-sin(phi) v1 - rho cos(psi) v2, ...)
+        out[..., 0] = v2 * (-np.sin(phi) * v1 - rho * c * v2)
+        out[..., 1] = v2 * (np.cos(phi) * v1 - rho * s * v2)
+        return out
+    dpsi = v2 + dtheta
     # J_dot v with phi_dot = v2, psi_dot = v2 + theta_dot, rho_dot
     a0 = -np.sin(phi) * v2 * v1 + (-drho * s - rho * c * dpsi) * v2
     a1 = np.cos(phi) * v2 * v1 + (drho * c - rho * s * dpsi) * v2
@@ -74,7 +83,9 @@ def drift(p, v, rho, theta, drho=0.0, dtheta=0.0, ddrho=0.0, ddtheta=0.0):
           - dtheta * (drho * s + rho * c * dpsi))
     a1 = (a1 + ddrho * s + drho * c * dpsi + ddtheta * rho * c
           + dtheta * (drho * c - rho * s * dpsi))
-    return np.stack([a0, a1], axis=-1)
+    out[..., 0] = a0
+    out[..., 1] = a1
+    return out
 
 
 def decoupling_matrix(J, robot):

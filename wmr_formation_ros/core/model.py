@@ -95,7 +95,11 @@ def G_matrix(p):
 def kinematics(p, v):
     """Eq. (1): ``p_dot = G(p) v``."""
     phi = p[..., 2]
-    return np.stack([v[..., 0] * np.cos(phi), v[..., 0] * np.sin(phi), v[..., 1]], axis=-1)
+    out = np.empty(p.shape)
+    out[..., 0] = v[..., 0] * np.cos(phi)
+    out[..., 1] = v[..., 0] * np.sin(phi)
+    out[..., 2] = v[..., 1]
+    return out
 
 
 def friction(v, viscous, coulomb):
@@ -151,7 +155,10 @@ def reduced_acceleration(params, v, u, generalized_disturbance):
     drive = params.K1 * (u @ params.B_bar.T)
     rhs0 = drive[..., 0] - cv0 - generalized_disturbance[..., 0]
     rhs1 = drive[..., 1] - cv1 - generalized_disturbance[..., 1]
-    return np.stack([rhs0 / params.m, rhs1 / params.inertia], axis=-1)
+    out = np.empty(v.shape)
+    out[..., 0] = rhs0 / params.m
+    out[..., 1] = rhs1 / params.inertia
+    return out
 
 
 def full_model_acceleration(params, p, p_dot, u, F, tau_d):

@@ -97,10 +97,10 @@ class HighGainObserver:
         A robot seen for the first time is initialized instead of advanced.
         """
         fresh = ~self.initialized
-        if fresh.any():
+        any_fresh = fresh.any()
+        if any_fresh:
             self.reset(z, fresh)
         if dt > 0.0:
-            advance = ~fresh
             if self.discretization == 'euler':
                 k = dt / self.delta[:, None]
                 pi1 = self.pi1 + k * self.pi2
@@ -111,8 +111,10 @@ class HighGainObserver:
                     + Gamma[:, 0, None] * z
                 pi2 = Phi[:, 1, 0, None] * self.pi1 + Phi[:, 1, 1, None] * self.pi2 \
                     + Gamma[:, 1, None] * z
-            self.pi1 = np.where(advance[:, None], pi1, self.pi1)
-            self.pi2 = np.where(advance[:, None], pi2, self.pi2)
+            if any_fresh:  # freshly initialized robots keep their initial state
+                pi1[fresh] = self.pi1[fresh]
+                pi2[fresh] = self.pi2[fresh]
+            self.pi1, self.pi2 = pi1, pi2
         return self.rate()
 
     def rate(self):
