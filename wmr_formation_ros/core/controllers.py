@@ -250,14 +250,46 @@ class FormationController:
 
     def _finish(self, u_cmd, p, z, e, z_dot_hat, v_hat, signal):
         u = np.clip(u_cmd, -self.voltage_limit, self.voltage_limit)
-        if not np.isfinite(u).all():  # a non-finite command never reaches a motor
-            u[~np.isfinite(u).all(axis=1)] = 0.0
+        finite = np.isfinite(u_cmd)
+        if not finite.all():  # a non-finite command (NaN or inf) never reaches a motor
+            u[~finite.all(axis=1)] = 0.0
         return ControlOutput(u=u, u_commanded=u_cmd, z=z, e=e, z_dot_hat=z_dot_hat, v_hat=v_hat,
                              error_signal=signal, w_norm=np.linalg.norm(self.w, axis=2),
                              alpha_m=self.alpha.copy())
 
     def step(self, pose, z_d, z_d_dot, z_d_ddot, dt):
-        """Compute voltages from measured poses (N, 3) and the leader reference."""
+        """
+        Compute voltages from measured poses (N, 3) and the leader reference.
+
+        A robot whose pose (or the reference) is not finite keeps its observer,
+        heading and adaptive state untouched and gets zero voltage: one corrupted
+        measurement never poisons the state nor reaches a motor.
+        """
+        pose = np.asarray(pose, dtype=float).reshape(self.n, 3)
+        valid = np.isfinite(pose).all(axis=1)
+        if not (np.isfinite(z_d).all() and np.isfinite(z_d_dot).all()
+                and np.isfinite(z_d_ddot).all()):
+            valid[:] = False
+        if valid.all():
+            return self._law(pose, z_d, z_d_dot, z_d_ddot, dt)
+        bad = ~valid
+        saved = [(obj, name, getattr(obj, name)[bad].copy()) for obj, name in self._state_slots()]
+        out = self._law(np.where(valid[:, None], pose, 0.0), np.nan_to_num(z_d),
+                        np.nan_to_num(z_d_dot), np.nan_to_num(z_d_ddot), dt)
+        for obj, name, rows in saved:
+            getattr(obj, name)[bad] = rows
+        out.u[bad] = 0.0
+        out.alpha_m[bad] = self.alpha[bad]
+        out.w_norm[bad] = np.linalg.norm(self.w[bad], axis=2)
+        return out
+
+    def _state_slots(self):
+        """(object, attribute) of per-robot state, restored for robots with invalid input."""
+        obs = self.observer
+        return ((obs, 'pi1'), (obs, 'pi2'), (obs, 'initialized'), (self, 'heading'),
+                (self, '_have_heading'), (self, 'w'), (self, 'alpha'))
+
+    def _law(self, pose, z_d, z_d_dot, z_d_ddot, dt):
         raise NotImplementedError
 
 
@@ -266,7 +298,7 @@ class ProposedController(FormationController):
 
     name = 'proposed'
 
-    def step(self, pose, z_d, z_d_dot, z_d_ddot, dt):
+    def _law(self, pose, z_d, z_d_dot, z_d_ddot, dt):
         """One control period; ``z_d*`` are (2,) or (N, 2) leader position derivatives."""
         g = self.gains
         p, z, z_dot_hat, J, Jinv, v_hat = self._observe(pose, dt)
@@ -295,7 +327,7 @@ class ComparisonController(FormationController):
 
     name = 'comparison'
 
-    def step(self, pose, z_d, z_d_dot, z_d_ddot, dt):
+    def _law(self, pose, z_d, z_d_dot, z_d_ddot, dt):
         """One control period (the law uses no leader velocity feedforward)."""
         g = self.gains
         p, z, z_dot_hat, J, Jinv, v_hat = self._observe(pose, dt)
