@@ -220,8 +220,9 @@ class TeamPlant:
 
         The duration is split into ``ceil(duration / plant.dt)`` equal substeps.
         """
-        u_applied = self.saturate(np.asarray(u, dtype=float).reshape(self.n_robots, 2))
-        u_applied = np.where(np.isfinite(u_applied), u_applied, 0.0)
+        u = np.asarray(u, dtype=float).reshape(self.n_robots, 2)
+        # a non-finite command (NaN or inf) brakes the wheel, as the controller does
+        u_applied = self.saturate(np.where(np.isfinite(u), u, 0.0))
         if duration <= 0.0:
             return u_applied
         nsteps = max(1, int(np.ceil(duration / self.options.dt - 1e-9)))
