@@ -88,7 +88,7 @@ def test_numpy_path_matches_model(setup):
 
 @pytest.mark.parametrize('compiled', [True, False])
 def test_saturation_per_wheel(setup, compiled):
-    """Each wheel is clipped to the limit on its own; NaN becomes 0 V, +-inf the limit."""
+    """Each wheel is clipped to the limit on its own; NaN and +-inf become 0 V."""
     robot, options, poses = setup
     if compiled and plant_module.numba is None:
         pytest.skip('numba not installed')
@@ -96,7 +96,7 @@ def test_saturation_per_wheel(setup, compiled):
     u = np.array([[30.0, -5.0], [-100.0, 100.0], [np.nan, 3.0], [np.inf, -np.inf]])
     applied = plant.advance(u, PERIOD)
     np.testing.assert_array_equal(applied, [[24.0, -5.0], [-24.0, 24.0], [0.0, 3.0],
-                                            [24.0, -24.0]])
+                                            [0.0, 0.0]])
     ref = TeamPlant(robot, options, poses, 24.0, use_compiled=compiled)
     ref.advance(applied, PERIOD)
     np.testing.assert_array_equal(plant.p, ref.p)
