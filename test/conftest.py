@@ -10,6 +10,7 @@ test.
 """
 
 import atexit
+import fcntl
 import itertools
 import os
 from pathlib import Path
@@ -27,27 +28,37 @@ _DOMAIN_MIN = 1
 _DOMAIN_MAX = 101
 _DOMAIN_COUNT = _DOMAIN_MAX - _DOMAIN_MIN + 1
 
-# Offset derived from the pid so that concurrent pytest sessions are
-# unlikely to share domains; the session domain is the first one and each
-# test gets the next one, so no two tests of a session collide (for up to
-# 100 tests that use ``ros_env``; beyond that domains are reused in order).
+# Domains are reserved machine-wide with a lock file each (flock, released when
+# the process exits), so concurrent pytest sessions (a developer's and CI's, or
+# two helpers') never share a domain.  The search starts at a pid-derived offset.
+_LOCK_DIR = Path(tempfile.gettempdir()) / 'wmr_formation_ros_domains'
 _OFFSET = os.getpid() % _DOMAIN_COUNT
-_counter = itertools.count(1)
+_counter = itertools.count(0)
+_held = {}
 
 
-def _domain(index):
-    return _DOMAIN_MIN + (_OFFSET + index) % _DOMAIN_COUNT
-
-
-SESSION_DOMAIN_ID = _domain(0)
+def _try_reserve(domain):
+    _LOCK_DIR.mkdir(exist_ok=True)
+    handle = open(_LOCK_DIR / f'{domain}.lock', 'w')
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        handle.close()
+        return False
+    _held[domain] = handle
+    return True
 
 
 def next_domain_id():
-    """Return a domain ID not used before by this session (nor by it)."""
-    index = next(_counter) % _DOMAIN_COUNT
-    if index == 0:  # wrapped around: skip the session's own domain
-        index = next(_counter) % _DOMAIN_COUNT
-    return _domain(index)
+    """Return a domain ID reserved for this session and used by nobody else."""
+    for _ in range(_DOMAIN_COUNT):
+        domain = _DOMAIN_MIN + (_OFFSET + next(_counter)) % _DOMAIN_COUNT
+        if domain not in _held and _try_reserve(domain):
+            return domain
+    raise RuntimeError('no free ROS domain id left in 1..101')
+
+
+SESSION_DOMAIN_ID = next_domain_id()
 
 
 def _isolate_process_env():

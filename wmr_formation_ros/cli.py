@@ -1,10 +1,13 @@
 """
-Command line of the offline tools: ``wmr-formation simulate | reproduce | bench``.
+Command line: ``wmr-formation simulate | reproduce | bench | run | plot | metrics``.
 
 ``simulate`` runs one scenario with one controller and writes ``metrics.json``,
 ``series.npz`` and the Fig. 5-style figure; ``reproduce`` runs the three scenarios
 with both controllers in the ``paper`` and ``default`` variants and writes our
 numbers beside the paper's Table II; ``bench`` measures the simulator's speed.
+``run`` brings the team up over ROS 2 (:mod:`wmr_formation_ros.bringup`); ``plot``
+and ``metrics`` read a rosbag2 recording or a result directory
+(:mod:`wmr_formation_ros.bag`).
 """
 
 import argparse
@@ -125,6 +128,55 @@ def cmd_bench(args):
     return bench_main(args)
 
 
+def cmd_run(args):
+    """``wmr-formation run``."""
+    from .bringup import run
+    lockstep = not args.no_simulator if args.lockstep is None else args.lockstep
+    return run(args.config, args.variant, args.duration, lockstep=lockstep,
+               simulator=not args.no_simulator, record=args.record, output_dir=args.output,
+               domain_id=args.domain_id, extra=args.params_file, visualize=args.visualize,
+               progress=not args.no_progress)
+
+
+def cmd_plot(args):
+    """``wmr-formation plot``."""
+    from .bag import load_any
+    from .plotting import plot_overview, plot_run
+    series, robots, title = load_any(args.source)
+    src = Path(args.source)
+    if args.output:
+        out = Path(args.output)
+    elif (src / 'metadata.yaml').exists():
+        out = src.parent / f'{src.name}_plots'
+    else:
+        out = src
+    out.mkdir(parents=True, exist_ok=True)
+    for path in (plot_run(series, robots, out / 'fig5.png', title),
+                 plot_overview(series, robots, out / 'overview.png', title)):
+        print(path)
+    return 0
+
+
+def cmd_metrics(args):
+    """``wmr-formation metrics``."""
+    from .bag import read_series
+    from .core.metrics import compute_metrics
+    series, info = read_series(args.bag)
+    metrics = compute_metrics(series, info['robots'])
+    metrics['run'] = {'bag': str(args.bag), 'scenario': info['config'],
+                      'variant': info['variant'], 'mode': info['mode'],
+                      'robots': info['robots']}
+    text = json.dumps(metrics, indent=2) + '\n'
+    if args.output:
+        Path(args.output).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.output).write_text(text)
+        print(format_summary(metrics, f'{args.bag}'))
+        print(f'metrics in {args.output}')
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
 def build_parser():
     """Argument parser of ``wmr-formation``."""
     parser = argparse.ArgumentParser(prog='wmr-formation', description=__doc__.split('\n')[1])
@@ -154,6 +206,35 @@ def build_parser():
                    help='simulated seconds per scaling run')
     p.add_argument('--json', help='also write the figures to this JSON file')
     p.set_defaults(func=cmd_bench)
+    p = sub.add_parser('run', help='run the team over ROS 2 (separate node processes)')
+    p.add_argument('config', help='1, 2, 3, a scenario name or a scenario parameter file')
+    p.add_argument('--variant', choices=VARIANTS, default='default')
+    p.add_argument('--params-file', action='append', default=[], metavar='FILE',
+                   help='extra ROS 2 parameter file applied last (repeatable)')
+    p.add_argument('--duration', type=float,
+                   help='s (simulated; wall clock without simulator); default T_f')
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument('--lockstep', dest='lockstep', action='store_true', default=None,
+                      help='simulator steps the team through /clock (default with simulator)')
+    mode.add_argument('--realtime', dest='lockstep', action='store_false',
+                      help='wall-clock simulation')
+    p.add_argument('--no-simulator', action='store_true',
+                   help='hardware: start only the leader and the followers (real time)')
+    p.add_argument('--record', metavar='DIR', help='write a rosbag2 (MCAP) bag to DIR')
+    p.add_argument('--output', default='results/run', help='result directory')
+    p.add_argument('--domain-id', type=int, help='ROS_DOMAIN_ID (default: a free one)')
+    p.add_argument('--visualize', action='store_true',
+                   help='also start formation_visualizer (/formation/markers)')
+    p.add_argument('--no-progress', action='store_true')
+    p.set_defaults(func=cmd_run)
+    p = sub.add_parser('plot', help='Fig. 5-style figures of a bag or a result directory')
+    p.add_argument('source', metavar='BAG_OR_RESULT_DIR')
+    p.add_argument('--output', help='directory (default: the result dir / BAG_plots)')
+    p.set_defaults(func=cmd_plot)
+    p = sub.add_parser('metrics', help='recompute metrics.json from a bag')
+    p.add_argument('bag')
+    p.add_argument('--output', metavar='FILE', help='default: print the JSON')
+    p.set_defaults(func=cmd_metrics)
     return parser
 
 

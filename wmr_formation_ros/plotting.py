@@ -53,3 +53,31 @@ def plot_run(series, robots, path, title=''):
     fig.savefig(path, dpi=90)
     plt.close(fig)
     return path
+
+
+def plot_overview(series, robots, path, title=''):
+    """Figs. 6-8-style figure: x-y paths, tracking errors and voltages; returns the path."""
+    t = series['t']
+    fig, axes = plt.subplots(1, 3, figsize=(16, 5))
+    ax = axes[0]
+    ax.plot(series['leader'][:, 0], series['leader'][:, 1], 'k--', lw=1.5, label='leader')
+    for i, name in enumerate(robots):
+        ax.plot(series['pose'][:, i, 0], series['pose'][:, i, 1], lw=1, label=name)
+    ax.set(title='x-y paths', xlabel='x (m)', ylabel='y (m)')
+    ax.axis('equal')
+    ax.legend(fontsize=7)
+    for ax, key, label in ((axes[1], 'e', 'formation errors (m)'),
+                           (axes[2], 'u', 'wheel voltages (V)')):
+        for i, name in enumerate(robots):
+            ax.plot(t, series[key][:, i, 0], lw=0.8, label=f'{name} [1]')
+            ax.plot(t, series[key][:, i, 1], lw=0.8, ls='--', label=f'{name} [2]')
+        ax.set(title=label, xlabel='t (s)')
+        ax.grid(alpha=0.3)
+    axes[1].legend(fontsize=6, ncol=2)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path

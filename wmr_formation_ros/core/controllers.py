@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .formation import drift, formation_rate_matrix, jacobian, output
+from .formation import drift, formation_rate_matrix, validate_formation
 from .geometry import unwrap_towards
 from .model import RobotParameters
 from .observer import HighGainObserver
@@ -191,6 +191,7 @@ class FormationController:
         self.voltage_limit = float(voltage_limit)
         self.rho = np.array(rho, dtype=float).reshape(-1)
         self.theta = np.array(theta, dtype=float).reshape(-1)
+        validate_formation(self.rho, self.theta)
         n = self.rho.shape[0]
         self.n = n
         self.observer = HighGainObserver(n, gains.delta, gains.gamma_1, observer.discretization,
@@ -202,11 +203,35 @@ class FormationController:
         self.formation_rates = np.zeros((n, 4))  # rho_dot, theta_dot, rho_ddot, theta_ddot
         # constant part of D_hat^{-1} = B_bar^{-1} M_bar J^{-1} / K_1 (12), (13)
         self._input_gain = np.linalg.solve(nominal.B_bar, nominal.M_bar) / nominal.K1
+        self._gamma_w = gains.gamma_w[None, :, None]
+        self._sigma_w = gains.sigma_w[None, :, None]
 
     @property
     def formation_moving(self):
         """Return True while any formation vector changes (non-zero q_dot or q_ddot)."""
         return bool(self.formation_rates.any())
+
+    def adopt_state(self, old, keep_observer=True):
+        """
+        Take over the state of controller ``old`` (after a live parameter change).
+
+        Keeps NN weights, ``alpha_M``, the unwrapped heading and formation rates when
+        the law and the RBF size are the same; the observer state too unless
+        ``keep_observer`` is False (a new formation vector changes the observed
+        output). Returns False, keeping a fresh state, when the laws differ.
+        """
+        if type(old) is not type(self) or old.w.shape != self.w.shape:
+            return False
+        self.w[...] = old.w
+        self.alpha[...] = old.alpha
+        self.heading = old.heading.copy()
+        self._have_heading = old._have_heading.copy()
+        self.formation_rates = old.formation_rates.copy()
+        if keep_observer:
+            self.observer.pi1 = old.observer.pi1.copy()
+            self.observer.pi2 = old.observer.pi2.copy()
+            self.observer.initialized = old.observer.initialized.copy()
+        return True
 
     def reset(self, mask=None, adaptation=False):
         """Forget the observer (and optionally the adaptive estimates) of ``mask``."""
@@ -218,43 +243,78 @@ class FormationController:
             self.alpha[mask] = self.gains.alpha_m_initial
 
     def _heading(self, yaw):
-        fresh = ~self._have_heading
-        self.heading = np.where(fresh, yaw, unwrap_towards(self.heading, yaw))
-        self._have_heading[:] = True
-        return self.heading
+        unwrapped = unwrap_towards(self.heading, yaw)
+        if not self._have_heading.all():
+            fresh = ~self._have_heading
+            unwrapped[fresh] = yaw[fresh]
+            self._have_heading[:] = True
+        self.heading = unwrapped
+        return unwrapped
 
     def _observe(self, pose, dt):
-        """Observer and velocity estimate (24) with continuous heading."""
-        p = np.array(pose, dtype=float).reshape(self.n, 3)
-        p[:, 2] = self._heading(p[:, 2])
-        z = output(p, self.rho, self.theta)
+        """
+        Observer and velocity estimate (24) with continuous heading.
+
+        Returns the pose with unwrapped heading, ``z`` (9), ``z_dot_hat`` (23),
+        ``J^{-1}`` (10), ``v_hat`` (24), :attr:`formation_moving` and the
+        trigonometric terms ``(cos phi, sin phi, rho cos psi, rho sin psi)``,
+        ``psi = phi + theta``, that the output, the Jacobian and the drift share
+        (computed once per step, with the operations of :func:`.output`,
+        :func:`.jacobian` and :func:`inv2`, so the results are bit-identical).
+        """
+        n = self.n
+        p = np.array(pose, dtype=float).reshape(n, 3)
+        phi = self._heading(p[:, 2])
+        p[:, 2] = phi
+        rho = self.rho
+        psi = phi + self.theta
+        c_phi, s_phi = np.cos(phi), np.sin(phi)
+        rc, rs = rho * np.cos(psi), rho * np.sin(psi)
+        z = np.empty((n, 2))                                     # (9)
+        z[:, 0] = p[:, 0] + rc
+        z[:, 1] = p[:, 1] + rs
         z_dot_hat = self.observer.update(z, dt)
-        J = jacobian(p, self.rho, self.theta)
-        Jinv = inv2(J)
+        # J = [[cos phi, -rho sin psi], [sin phi, rho cos psi]] (10); det J = rho cos theta
+        Jinv = np.empty((n, 2, 2))
+        Jinv[:, 0, 0] = rc
+        Jinv[:, 0, 1] = rs
+        Jinv[:, 1, 0] = -s_phi
+        Jinv[:, 1, 1] = c_phi
+        Jinv /= (c_phi * rc + rs * s_phi)[:, None, None]
         rate = z_dot_hat
-        if self.formation_moving:
-            R = formation_rate_matrix(p, self.rho, self.theta)
+        moving = self.formation_moving
+        if moving:
+            R = formation_rate_matrix(p, rho, self.theta)
             rate = z_dot_hat - matvec(R, self.formation_rates[:, :2])
         v_hat = matvec(Jinv, rate)
-        return p, z, z_dot_hat, J, Jinv, v_hat
+        return p, z, z_dot_hat, Jinv, v_hat, moving, (c_phi, s_phi, rc, rs)
+
+    def _features(self, p, v_hat):
+        """RBF features (17) at ``x_hat = (p, v_hat)`` and the network output (16)."""
+        x = np.empty((self.n, 5))
+        x[:, :3] = p
+        x[:, 3:] = v_hat
+        xi = self.rbf(x)
+        return xi, np.einsum('nkl,nl->nk', self.w, xi)
 
     def _adapt(self, xi, signal, H, dt):
         """Euler step of (31) and (32) driven by ``signal`` (e_f_hat or z_2_hat)."""
         g = self.gains
         if dt <= 0.0:
             return
-        gw = g.gamma_w[None, :, None]
-        self.w += dt * gw * (xi[:, None, :] * signal[:, :, None]
-                             - g.sigma_w[None, :, None] * self.w)
+        self.w += dt * self._gamma_w * (xi[:, None, :] * signal[:, :, None]
+                                        - self._sigma_w * self.w)
         self.alpha += dt * g.gamma_alpha * (H * signal - g.omega * (self.alpha - g.alpha_m0))
 
     def _finish(self, u_cmd, p, z, e, z_dot_hat, v_hat, signal):
-        u = np.clip(u_cmd, -self.voltage_limit, self.voltage_limit)
+        lim = self.voltage_limit
+        u = np.minimum(np.maximum(u_cmd, -lim), lim)  # np.clip without its Python wrapper
         finite = np.isfinite(u_cmd)
         if not finite.all():  # a non-finite command (NaN or inf) never reaches a motor
             u[~finite.all(axis=1)] = 0.0
+        w = self.w
         return ControlOutput(u=u, u_commanded=u_cmd, z=z, e=e, z_dot_hat=z_dot_hat, v_hat=v_hat,
-                             error_signal=signal, w_norm=np.linalg.norm(self.w, axis=2),
+                             error_signal=signal, w_norm=np.sqrt(np.add.reduce(w * w, axis=2)),
                              alpha_m=self.alpha.copy())
 
     def step(self, pose, z_d, z_d_dot, z_d_ddot, dt):
@@ -301,22 +361,25 @@ class ProposedController(FormationController):
     def _law(self, pose, z_d, z_d_dot, z_d_ddot, dt):
         """One control period; ``z_d*`` are (2,) or (N, 2) leader position derivatives."""
         g = self.gains
-        p, z, z_dot_hat, J, Jinv, v_hat = self._observe(pose, dt)
+        p, z, z_dot_hat, Jinv, v_hat, moving, trig = self._observe(pose, dt)
         e = z - z_d
         e_dot_hat = z_dot_hat - z_d_dot                          # (33)
         tanh_e = np.tanh(e)
         ef_hat = e_dot_hat + g.lambda_p * tanh_e                 # (29)
-        xi = self.rbf(np.concatenate([p, v_hat], axis=1))        # (17) at x_hat
-        nn = np.einsum('nkl,nl->nk', self.w, xi)                 # W_hat^T xi (16)
+        xi, nn = self._features(p, v_hat)                        # (17) at x_hat, (16)
         H = np.tanh(ef_hat / g.eps_alpha)
         sech2 = 1.0 - tanh_e ** 2
         eta = (z_d_ddot - g.k_p * ef_hat - g.lambda_p * sech2 * e_dot_hat - nn
                - H * self.alpha)                                 # (30)
-        q = self.formation_rates
-        if self.formation_moving:
+        if moving:
+            q = self.formation_rates
             a = drift(p, v_hat, self.rho, self.theta, q[:, 0], q[:, 1], q[:, 2], q[:, 3])
-        else:
-            a = drift(p, v_hat, self.rho, self.theta)
+        else:  # L_f^2 h of (12) as drift() computes it, from the shared trigonometric terms
+            c_phi, s_phi, rc, rs = trig
+            v1, v2 = v_hat[:, 0], v_hat[:, 1]
+            a = np.empty((self.n, 2))
+            a[:, 0] = v2 * (-s_phi * v1 - rc * v2)
+            a[:, 1] = v2 * (c_phi * v1 - rs * v2)
         u_cmd = matvec(self._input_gain @ Jinv, eta - a)         # (13), D_hat^{-1}(eta - L_f^2 h)
         self._adapt(xi, ef_hat, H, dt)                            # (31), (32)
         return self._finish(u_cmd, p, z, e, z_dot_hat, v_hat, ef_hat)
@@ -330,13 +393,12 @@ class ComparisonController(FormationController):
     def _law(self, pose, z_d, z_d_dot, z_d_ddot, dt):
         """One control period (the law uses no leader velocity feedforward)."""
         g = self.gains
-        p, z, z_dot_hat, J, Jinv, v_hat = self._observe(pose, dt)
+        p, z, z_dot_hat, Jinv, v_hat, _, _ = self._observe(pose, dt)
         z1 = z - z_d
         Jz1 = matvec(Jinv, z1)
         alpha_1 = -g.k_1 * Jz1                                   # (61)
         z2_hat = v_hat - alpha_1
-        xi = self.rbf(np.concatenate([p, v_hat], axis=1))
-        nn = np.einsum('nkl,nl->nk', self.w, xi)
+        xi, nn = self._features(p, v_hat)
         H = np.tanh(z2_hat / g.eps_alpha)
         nu = -Jz1 - g.k_2 * z2_hat + g.nn_sign * nn - H * self.alpha  # (60)
         if g.input_map == 'generalized':

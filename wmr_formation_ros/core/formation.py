@@ -32,6 +32,41 @@ def jacobian(p, rho, theta):
     return J
 
 
+MAX_JACOBIAN_CONDITION = 100.0
+
+
+def jacobian_condition(rho, theta):
+    """
+    Condition number of ``J`` (10); it does not depend on the heading.
+
+    ``J = Rot(phi) [[1, -rho sin theta], [0, rho cos theta]]``, singular at
+    ``theta = +-90 deg`` where ``det J = rho cos theta = 0``.
+    """
+    rho, theta = np.broadcast_arrays(np.asarray(rho, dtype=float),
+                                     np.asarray(theta, dtype=float))
+    a = np.zeros(rho.shape + (2, 2))
+    a[..., 0, 0] = 1.0
+    a[..., 0, 1] = -rho * np.sin(theta)
+    a[..., 1, 1] = rho * np.cos(theta)
+    return np.linalg.cond(a)
+
+
+def validate_formation(rho, theta, max_condition=MAX_JACOBIAN_CONDITION):
+    """Raise ``ValueError`` naming the parameter if a formation vector is unusable."""
+    rho = np.atleast_1d(np.asarray(rho, dtype=float))
+    theta = np.atleast_1d(np.asarray(theta, dtype=float))
+    if not (np.all(np.isfinite(rho)) and np.all(rho > 0.0)):
+        raise ValueError(f"parameter 'formation.rho' must be finite and positive, got {rho}")
+    if not (np.all(np.isfinite(theta)) and np.all(np.abs(theta) < np.pi / 2)):
+        raise ValueError("parameter 'formation.theta' must satisfy |theta| < pi/2 "
+                         f'(J of (10) is singular at +-90 deg), got {theta}')
+    cond = jacobian_condition(rho, theta)
+    if np.any(cond > max_condition):
+        raise ValueError(f"parameter 'formation.theta' makes J badly conditioned "
+                         f'(cond {np.max(cond):.3g} > {max_condition:g}; '
+                         f'rho={rho}, theta={theta})')
+
+
 def formation_rate_matrix(p, rho, theta):
     """``R = dh/dq``: the output's sensitivity to the formation vector (N, 2, 2)."""
     psi = p[..., 2] + theta

@@ -18,8 +18,15 @@ def quaternion_to_yaw(q):
 
 
 def quaternion_roundtrip_yaw(yaw):
-    """Yaw as it arrives after encoding in a ``geometry_msgs/Quaternion``."""
-    return quaternion_to_yaw(yaw_to_quaternion(yaw))
+    """
+    Yaw as it arrives after encoding in a ``geometry_msgs/Quaternion``.
+
+    Same operations as ``quaternion_to_yaw(yaw_to_quaternion(yaw))`` with the zero
+    ``x``, ``y`` components written out, so the result is bit-identical.
+    """
+    half = 0.5 * np.asarray(yaw, dtype=float)
+    z, w = np.sin(half), np.cos(half)
+    return np.arctan2(2.0 * (w * z + 0.0), 1.0 - 2.0 * (0.0 + z * z))
 
 
 def wrap_angle(angle):

@@ -75,6 +75,7 @@ class OpenLoopWMRLeader(Leader):
         self.initial_pose = np.asarray(initial_pose, dtype=float).reshape(1, 3)
         # the leader is a one-robot plant without friction and disturbance
         self.options = PlantOptions(integrator, float(dt), 'derived', 0.0, 0.0, 0.0, 0.0)
+        self._no_disturbance = np.zeros((1, 2))
         self.reset()
 
     def reset(self):
@@ -112,13 +113,16 @@ class OpenLoopWMRLeader(Leader):
         if t > self.t:
             self.plant.advance(self.u, t - self.t)
         self.t = t
-        dp = kinematics(self.p, self.v)
-        dv = reduced_acceleration(self.robot, self.v, self.u, np.zeros((1, 2)))
-        phi, phid = self.p[0, 2], self.v[0, 1]
-        v1, v1d = self.v[0, 0], dv[0, 0]
-        ddp = np.array([v1d * np.cos(phi) - v1 * phid * np.sin(phi),
-                        v1d * np.sin(phi) + v1 * phid * np.cos(phi), dv[0, 1]])
-        return Reference(t, self.p[0].copy(), dp[0].copy(), ddp)
+        p, v = self.plant.p, self.plant.v
+        dp = kinematics(p, v)
+        dv = reduced_acceleration(self.robot, v, self.u, self._no_disturbance)
+        # Python floats: the same IEEE operations as on numpy scalars, without their overhead
+        phi = float(p[0, 2])
+        phid, v1 = float(v[0, 1]), float(v[0, 0])
+        v1d, v2d = float(dv[0, 0]), float(dv[0, 1])
+        c, s = float(np.cos(phi)), float(np.sin(phi))
+        ddp = np.array([v1d * c - v1 * phid * s, v1d * s + v1 * phid * c, v2d])
+        return Reference(t, p[0].copy(), dp[0], ddp)
 
 
 class PlanarCurveLeader(Leader):

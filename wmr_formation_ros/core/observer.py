@@ -85,9 +85,14 @@ class HighGainObserver:
         self.initialized[mask] = True
 
     def _matrices(self, dt):
+        """``(Phi, Gamma)`` of :func:`zoh_matrices` for ``dt`` (cached for the last ``dt``)."""
         if self._cache_dt != dt:
             self._cache = zoh_matrices(self.delta, self.gamma_1, dt)
             self._cache_dt = dt
+            Phi, Gamma = self._cache
+            # (N, 1) columns that broadcast against (N, 2) states without indexing per step
+            self._columns = tuple(np.ascontiguousarray(c[:, None]) for c in (
+                Phi[:, 0, 0], Phi[:, 0, 1], Gamma[:, 0], Phi[:, 1, 0], Phi[:, 1, 1], Gamma[:, 1]))
         return self._cache
 
     def update(self, z, dt):
@@ -96,9 +101,9 @@ class HighGainObserver:
 
         A robot seen for the first time is initialized instead of advanced.
         """
-        fresh = ~self.initialized
-        any_fresh = fresh.any()
+        any_fresh = not self.initialized.all()
         if any_fresh:
+            fresh = ~self.initialized
             self.reset(z, fresh)
         if dt > 0.0:
             if self.discretization == 'euler':
@@ -106,11 +111,10 @@ class HighGainObserver:
                 pi1 = self.pi1 + k * self.pi2
                 pi2 = self.pi2 + k * (-self.gamma_1[:, None] * self.pi2 - self.pi1 + z)
             else:
-                Phi, Gamma = self._matrices(dt)
-                pi1 = Phi[:, 0, 0, None] * self.pi1 + Phi[:, 0, 1, None] * self.pi2 \
-                    + Gamma[:, 0, None] * z
-                pi2 = Phi[:, 1, 0, None] * self.pi1 + Phi[:, 1, 1, None] * self.pi2 \
-                    + Gamma[:, 1, None] * z
+                self._matrices(dt)
+                p00, p01, g0, p10, p11, g1 = self._columns
+                pi1 = p00 * self.pi1 + p01 * self.pi2 + g0 * z
+                pi2 = p10 * self.pi1 + p11 * self.pi2 + g1 * z
             if any_fresh:  # freshly initialized robots keep their initial state
                 pi1[fresh] = self.pi1[fresh]
                 pi2[fresh] = self.pi2[fresh]
@@ -120,6 +124,7 @@ class HighGainObserver:
     def rate(self):
         """``z_dot_hat = pi_2 / delta`` (23), saturated if ``velocity_limit`` > 0."""
         rate = self.pi2 / self.delta[:, None]
-        if self.velocity_limit > 0.0:
-            rate = np.clip(rate, -self.velocity_limit, self.velocity_limit)
+        lim = self.velocity_limit
+        if lim > 0.0:  # np.clip without its Python wrapper
+            rate = np.minimum(np.maximum(rate, -lim), lim)
         return rate

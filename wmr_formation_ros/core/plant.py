@@ -9,6 +9,7 @@ otherwise; the two agree to rounding (tested).
 """
 
 from dataclasses import dataclass
+import math
 
 import numpy as np
 
@@ -83,13 +84,14 @@ class Sensor:
     def __init__(self, options):
         self.options = options
         self.rng = np.random.default_rng(options.seed)
+        self._scale = np.array([options.position_noise_std, options.position_noise_std,
+                                options.heading_noise_std])
 
     def measure(self, p):
         """Return noisy poses ``(N, 3)``; draws x, y, phi noise per robot in order."""
-        noise = self.rng.standard_normal(p.shape)
-        noise[:, :2] *= self.options.position_noise_std
-        noise[:, 2] *= self.options.heading_noise_std
-        measured = p + noise
+        measured = self.rng.standard_normal(p.shape)
+        measured *= self._scale
+        measured += p
         measured[:, 2] = quaternion_roundtrip_yaw(measured[:, 2])
         return measured
 
@@ -198,6 +200,7 @@ class TeamPlant:
         self.v = np.zeros((self.p.shape[0], 2))
         self.t = 0.0
         self._kernel = _advance_kernel if use_compiled else None
+        self._rk4 = options.integrator == 'rk4'
         r = robot
         self._coeffs = np.array([
             r.m, r.inertia, r.K1, 2.0 * r.K2 / r.r ** 2, r.m_c * r.d, r.b, r.r,
@@ -220,16 +223,19 @@ class TeamPlant:
 
         The duration is split into ``ceil(duration / plant.dt)`` equal substeps.
         """
-        u = np.asarray(u, dtype=float).reshape(self.n_robots, 2)
-        # a non-finite command (NaN or inf) brakes the wheel, as the controller does
-        u_applied = self.saturate(np.where(np.isfinite(u), u, 0.0))
+        u = np.asarray(u, dtype=float).reshape(self.p.shape[0], 2)
+        finite = np.isfinite(u)
+        if not finite.all():  # a non-finite command (NaN or inf) brakes the wheel
+            u = np.where(finite, u, 0.0)
+        lim = self.voltage_limit
+        u_applied = np.minimum(np.maximum(u, -lim), lim)  # saturate() without np.clip's wrapper
         if duration <= 0.0:
             return u_applied
-        nsteps = max(1, int(np.ceil(duration / self.options.dt - 1e-9)))
+        nsteps = max(1, math.ceil(duration / self.options.dt - 1e-9))
         dt = duration / nsteps
         if self._kernel is not None:
             self._kernel(self._coeffs, self.p, self.v, u_applied, self.t, nsteps, dt,
-                         self.options.integrator == 'rk4')
+                         self._rk4)
         else:
             self.p, self.v = _advance_numpy(self.robot, self.force, self.options, self.p,
                                             self.v, u_applied, self.t, nsteps, dt)

@@ -173,35 +173,40 @@ def simulate(scenario, controller=None, duration=None, progress=None):
                   leader_dot=np.empty((steps, 3)), leader_ddot=np.empty((steps, 3)))
     period = period_ns * 1e-9
     ticker = progress(steps) if progress else None
+    pose, v_true = series['pose'], series['v']
+    leader_p, leader_dot, leader_ddot = series['leader'], series['leader_dot'], \
+        series['leader_ddot']
+    pose_measured, u, u_commanded = series['pose_measured'], series['u'], series['u_commanded']
+    e_measured, z_dot_hat, v_hat = series['e_measured'], series['z_dot_hat'], series['v_hat']
+    w_norm, alpha_m, error_signal = series['w_norm'], series['alpha_m'], series['error_signal']
+    plant = world.plant
+    # per step only raw states are recorded; derived series are computed after the loop
     for k in range(steps):
         t = k * period_ns * 1e-9
         ref = leader.reference(t)
         measured = world.measure()
         out = ctrl.step(measured, ref.z, ref.z_dot, ref.z_ddot, period if k else 0.0)
-        p_true, v_true = world.plant.p.copy(), world.plant.v.copy()
-        z_true = output(p_true, ctrl.rho, ctrl.theta)
-        J_true = jacobian(p_true, ctrl.rho, ctrl.theta)
-        applied = world.advance(out.u, period)
-        series['t'][k] = t
-        series['pose'][k] = p_true
-        series['pose_measured'][k] = measured
-        series['leader'][k], series['leader_dot'][k] = ref.p, ref.p_dot
-        series['leader_ddot'][k] = ref.p_ddot
-        series['u'][k] = applied
-        series['u_commanded'][k] = out.u_commanded
-        series['e'][k] = z_true - ref.z
-        series['e_measured'][k] = out.e
-        series['z'][k] = z_true
-        series['z_dot'][k] = np.einsum('nij,nj->ni', J_true, v_true)
-        series['z_dot_hat'][k] = out.z_dot_hat
-        series['v'][k] = v_true
-        series['v_hat'][k] = out.v_hat
-        series['w_norm'][k] = out.w_norm
-        series['alpha_m'][k] = out.alpha_m
-        series['error_signal'][k] = out.error_signal
+        pose[k] = plant.p
+        v_true[k] = plant.v
+        u[k] = world.advance(out.u, period)
+        pose_measured[k] = measured
+        leader_p[k], leader_dot[k], leader_ddot[k] = ref.p, ref.p_dot, ref.p_ddot
+        u_commanded[k] = out.u_commanded
+        e_measured[k] = out.e
+        z_dot_hat[k] = out.z_dot_hat
+        v_hat[k] = out.v_hat
+        w_norm[k] = out.w_norm
+        alpha_m[k] = out.alpha_m
+        error_signal[k] = out.error_signal
         if ticker is not None:
             ticker.update(1)
     if ticker is not None:
         ticker.close()
+    series['t'][:] = np.arange(steps) * period_ns * 1e-9
+    z_true = output(pose, ctrl.rho, ctrl.theta)
+    series['z'][:] = z_true
+    series['e'][:] = z_true - leader_p[:, None, :2]
+    series['z_dot'][:] = np.einsum('...ij,...j->...i', jacobian(pose, ctrl.rho, ctrl.theta),
+                                   v_true)
     metrics = compute_metrics(series, scenario.robots)
     return RunResult(series, metrics, list(scenario.robots), ctrl.name)

@@ -1,0 +1,100 @@
+"""Helpers of the ROS node tests: start node processes, a test-side rclpy node."""
+
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import time
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / 'config'
+
+
+def params_files(scenario=1, variant='default'):
+    """``--params-file`` arguments of a shipped scenario."""
+    names = ['paper'] + (['corrections'] if variant == 'default' else []) \
+        + ([f'scenario_{scenario}'] if scenario else [])
+    args = []
+    for name in names:
+        args += ['--params-file', str(CONFIG / f'{name}.yaml')]
+    return args
+
+
+def start_node(exe, ros_args, env, log_dir, tag=None):
+    """Start ``python -m wmr_formation_ros.nodes.<exe> --ros-args ...``; output to a file."""
+    log_dir = Path(log_dir)
+    log_dir.mkdir(parents=True, exist_ok=True)
+    out = open(log_dir / f'{tag or exe}.log', 'w')
+    proc = subprocess.Popen([sys.executable, '-m', f'wmr_formation_ros.nodes.{exe}',
+                             '--ros-args', *ros_args], env=env, stdout=out,
+                            stderr=subprocess.STDOUT, cwd=str(ROOT), start_new_session=True)
+    proc.log_path = log_dir / f'{tag or exe}.log'
+    proc.log_file = out
+    return proc
+
+
+def output_of(proc):
+    """Return what a started node printed so far."""
+    proc.log_file.flush()
+    return proc.log_path.read_text()
+
+
+def stop_nodes(procs, sig=signal.SIGINT, timeout=10.0):
+    """Signal every process, wait up to ``timeout``, kill the rest; return exit codes."""
+    for proc in procs:
+        if proc.poll() is None:
+            proc.send_signal(sig)
+    deadline = time.monotonic() + timeout
+    codes = []
+    for proc in procs:
+        try:
+            codes.append(proc.wait(max(0.1, deadline - time.monotonic())))
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            codes.append(proc.wait(5))
+        proc.log_file.close()
+    return codes
+
+
+class ProbeNode:
+    """An rclpy node of the test in the domain of ``env`` (context manager)."""
+
+    def __init__(self, env, name='test_probe'):
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=int(env['ROS_DOMAIN_ID']))
+        self.node = rclpy.create_node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+    def spin_until(self, predicate, timeout, what='condition'):
+        """Spin until ``predicate()`` is true; AssertionError after ``timeout`` s."""
+        deadline = time.monotonic() + timeout
+        while not predicate():
+            if time.monotonic() > deadline:
+                raise AssertionError(f'timed out after {timeout} s waiting for {what}')
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def spin_for(self, seconds):
+        """Spin for ``seconds``."""
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def call(self, client, request, timeout=10.0):
+        """Call a service and return its response."""
+        self.spin_until(lambda: client.service_is_ready(), timeout, client.srv_name)
+        future = client.call_async(request)
+        self.spin_until(future.done, timeout, f'response of {client.srv_name}')
+        return future.result()

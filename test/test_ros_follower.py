@@ -1,0 +1,215 @@
+"""One follower_controller process against scripted inputs; parameters; start-up errors."""
+
+import signal
+import subprocess
+import sys
+
+from geometry_msgs.msg import PoseStamped
+import numpy as np
+from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
+from rcl_interfaces.srv import GetParameters, SetParameters
+import pytest
+from ros_test_utils import output_of, params_files, ProbeNode, ROOT, start_node, stop_nodes
+from std_msgs.msg import Float64MultiArray
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+from wmr_formation_ros.core.controllers import build_controller
+from wmr_formation_ros.core.geometry import quaternion_roundtrip_yaw
+from wmr_formation_ros.core.leader import build_leader, Reference
+from wmr_formation_ros.core.simulation import Scenario
+from wmr_formation_ros.core.timing import step_seconds, to_s
+from wmr_formation_ros.ros import qos
+from wmr_formation_ros.ros.controller_state import transfer_state
+from wmr_formation_ros.ros.conversions import pose_to_msg, reference_to_msg
+
+ROBOT = 'follower_1'
+NODE = f'/{ROBOT}/follower_controller'
+T0_NS = 1_000_000_000
+STEP_NS = 20_000_000
+REF_LEAD_NS = 5_000_000   # references are 5 ms older than poses: the node extrapolates
+
+
+class Harness:
+    """Drives one follower: publishes references and poses, collects its voltages."""
+
+    def __init__(self, probe):
+        node = probe.node
+        self.probe = probe
+        self.ref_pub = node.create_publisher(MultiDOFJointTrajectory, '/leader/reference',
+                                             qos.REFERENCE_PUB)
+        self.pose_pub = node.create_publisher(PoseStamped, f'/{ROBOT}/pose', qos.POSE)
+        self.received = []
+        node.create_subscription(Float64MultiArray, f'/{ROBOT}/wheel_voltages',
+                                 lambda m: self.received.append(np.array(m.data)), qos.VOLTAGES)
+        probe.spin_until(lambda: self.pose_pub.get_subscription_count() > 0
+                         and self.ref_pub.get_subscription_count() > 0
+                         and node.count_publishers(f'/{ROBOT}/wheel_voltages') > 0,
+                         30, 'the follower to connect')
+        probe.spin_for(0.5)   # let the post-discovery burst settle
+        scenario = Scenario.load(1)
+        self.params = scenario.follower_params(ROBOT)
+        self.expected = build_controller(self.params, [self.params['formation.rho']],
+                                         [self.params['formation.theta']])
+        self.leader = build_leader(scenario.leader_params())
+        self.k = 0
+        self.prev = None
+
+    def reference(self, stamp):
+        """Publish the leader reference for a pose at ``stamp``; return it as received."""
+        ref_stamp = stamp - REF_LEAD_NS
+        ref = self.leader.reference(to_s(ref_stamp))
+        self.ref_pub.publish(reference_to_msg(ref, ref_stamp, 'world'))
+        self.probe.spin_for(0.05)   # the reference is delivered before the pose
+        return Reference(to_s(ref_stamp), ref.p, ref.p_dot, ref.p_ddot)
+
+    def send_pose(self, msg):
+        """Publish a pose (re-sent if best effort lost it) and return the answer."""
+        count = len(self.received)
+        for _ in range(5):
+            self.pose_pub.publish(msg)
+            try:
+                self.probe.spin_until(lambda: len(self.received) > count, 1.0, 'voltages')
+                break
+            except AssertionError:
+                continue
+        assert len(self.received) == count + 1, 'no single answer to a pose'
+        return self.received[-1]
+
+    def scripted_pose(self, k):
+        """Return a pose near follower_1's start, drifting and turning."""
+        return np.array([-4.0 + 0.03 * k, 2.0 - 0.01 * k, 0.02 * k])
+
+    def good_step(self):
+        """One valid control step; return (received, expected) voltages."""
+        stamp = T0_NS + self.k * STEP_NS
+        ref = self.reference(stamp).extrapolate(to_s(stamp))
+        pose = self.scripted_pose(self.k)
+        got = self.send_pose(pose_to_msg(pose, stamp, 'world'))
+        measured = pose.copy()
+        measured[2] = quaternion_roundtrip_yaw(pose[2])
+        dt = 0.0 if self.prev is None else step_seconds(stamp, self.prev)
+        want = self.expected.step(measured[None], ref.z, ref.z_dot, ref.z_ddot, dt).u[0]
+        self.prev = stamp
+        self.k += 1
+        return got, want
+
+    def bad_step(self, msg):
+        """Send a pose that must be rejected; return the answer."""
+        self.k += 1
+        return self.send_pose(msg)
+
+
+def _run_steps(harness, n):
+    for _ in range(n):
+        got, want = harness.good_step()
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
+    return got
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(90)
+def test_follower_matches_core_and_rejects_bad_input(ros_env, tmp_path):
+    proc = start_node('follower_controller', ['-r', f'__ns:=/{ROBOT}', *params_files(1)],
+                      ros_env, tmp_path)
+    try:
+        with ProbeNode(ros_env) as probe:
+            h = Harness(probe)
+            last = _run_steps(h, 12)
+            assert np.abs(last).max() > 0.1   # a non-trivial command
+            stamp = T0_NS + h.k * STEP_NS
+            nan_pose = pose_to_msg(np.array([np.nan, 0.0, 0.0]), stamp, 'world')
+            np.testing.assert_array_equal(h.bad_step(nan_pose), [0.0, 0.0])
+            _run_steps(h, 3)
+            wrong_frame = pose_to_msg(h.scripted_pose(h.k), T0_NS + h.k * STEP_NS, 'odom')
+            np.testing.assert_array_equal(h.bad_step(wrong_frame), [0.0, 0.0])
+            _run_steps(h, 3)
+            stale = pose_to_msg(h.scripted_pose(h.k), h.prev, 'world')   # repeated stamp
+            np.testing.assert_array_equal(h.bad_step(stale), [0.0, 0.0])
+            _run_steps(h, 3)   # state untouched by the rejected poses
+            count = len(h.received)
+            proc.send_signal(signal.SIGINT)
+            assert proc.wait(10) == 0, output_of(proc)
+            probe.spin_until(lambda: len(h.received) > count, 5, 'the stop command')
+            np.testing.assert_array_equal(h.received[-1], [0.0, 0.0])
+    finally:
+        stop_nodes([proc])
+
+
+def _param(name, value):
+    if isinstance(value, str):
+        v = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=value)
+    elif isinstance(value, list):
+        v = ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=value)
+    else:
+        v = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=float(value))
+    return ParameterMsg(name=name, value=v)
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(90)
+def test_runtime_parameters(ros_env, tmp_path):
+    proc = start_node('follower_controller', ['-r', f'__ns:=/{ROBOT}', *params_files(1)],
+                      ros_env, tmp_path)
+    try:
+        with ProbeNode(ros_env) as probe:
+            h = Harness(probe)
+            _run_steps(h, 8)
+            setter = probe.node.create_client(SetParameters, f'{NODE}/set_parameters')
+            request = SetParameters.Request(parameters=[
+                _param('voltage_limit', 2.0), _param('proposed.k_p', [20.0, 20.0])])
+            results = probe.call(setter, request).results
+            assert all(r.successful for r in results), [r.reason for r in results]
+            # expected: the core controller rebuilt with the change, its state carried over
+            changed = dict(h.params, voltage_limit=2.0, **{'proposed.k_p': [20.0, 20.0]})
+            rebuilt = build_controller(changed, [changed['formation.rho']],
+                                       [changed['formation.theta']])
+            assert transfer_state(h.expected, rebuilt, ['voltage_limit', 'proposed.k_p'])
+            h.expected = rebuilt
+            last = _run_steps(h, 6)
+            assert np.abs(last).max() == pytest.approx(2.0)   # saturated at the new limit
+            for name, value, reason in (('proposed.k_p', [-1.0, 10.0], "'proposed.k_p'"),
+                                        ('controller', 'pid', "'controller'"),
+                                        ('formation.theta', 1.0e-3 + np.pi / 2, 'theta'),
+                                        ('world_frame', 'map', 'read-only')):
+                result = probe.call(setter, SetParameters.Request(
+                    parameters=[_param(name, value)])).results[0]
+                assert not result.successful, name
+                assert reason in result.reason, (name, result.reason)
+            getter = probe.node.create_client(GetParameters, f'{NODE}/get_parameters')
+            values = probe.call(getter, GetParameters.Request(
+                names=['proposed.k_p', 'controller'])).values
+            assert list(values[0].double_array_value) == [20.0, 20.0]
+            assert values[1].string_value == 'proposed'
+            _run_steps(h, 2)   # rejected changes did not touch the controller
+    finally:
+        assert stop_nodes([proc], sig=signal.SIGTERM) == [0], output_of(proc)
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(90)
+def test_invalid_startup_parameters_stop_the_node(ros_env):
+    files = params_files(1)
+    cases = [
+        ('follower_controller', ['-r', '__ns:=/follower_1', *files,
+                                 '-p', 'proposed.k_p:=[-1.0, 10.0]'], 'proposed.k_p'),
+        ('follower_controller', ['-r', '__ns:=/follower_1', *params_files(None)],
+         'formation.rho'),
+        ('plant_simulator', [*files, '-p', 'mode:=warp'], "'mode'"),
+        # -p acts like /**: a node section of a file (scenario_1) would win over it
+        ('virtual_leader', [*params_files(None), '-p', 'leader.type:=spiral'],
+         "'leader.type'"),
+    ]
+    procs = [subprocess.Popen([sys.executable, '-m', f'wmr_formation_ros.nodes.{exe}',
+                               '--ros-args', *args], env=ros_env, cwd=str(ROOT),
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+             for exe, args, _ in cases]
+    try:
+        for proc, (exe, _, name) in zip(procs, cases):
+            out, _ = proc.communicate(timeout=30)
+            assert proc.returncode == 2, (exe, out)
+            assert 'invalid configuration' in out and name in out, (exe, out)
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()

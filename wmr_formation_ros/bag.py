@@ -1,0 +1,269 @@
+"""
+rosbag2 (MCAP) recordings of a formation run, written and read with ``rosbags``.
+
+No ROS installation is needed.  A bag written by ``wmr-formation run --record`` holds
+the contract topics as serialized CDR with the receive time as the bag timestamp, and
+in ``metadata.yaml`` ``custom_data[TEAM_KEY]`` a JSON document describing the team
+(:func:`team_info`): robots, formation vectors, mode, the parameter files' paths
+*and contents*.  :func:`read_series` turns a bag back into the series dict of
+:func:`wmr_formation_ros.core.simulation.simulate`, so the offline and the ROS runs
+share one metrics (:func:`core.metrics.compute_metrics`) and one plotting
+(:func:`plotting.plot_run`) code path.
+
+Time base: the header stamps of ``/<robot>/ground_truth`` (``/<robot>/pose`` without
+simulator) of the first robot; ``t`` = stamp - first stamp.  Other robots, the
+leader reference (extrapolated to the stamp) and the controller state are taken at
+the newest stamp not after each step.  ``wheel_voltages`` carry no stamp: in
+lockstep the k-th message of a robot answers step k; in real time the voltage held
+over step k is the newest received before the ground truth of step k+1.  True
+errors are ``e = h(p, rho, theta) - p_leader`` (eq. (9)) with the bag's formation
+vectors.  What the bag does not hold is NaN.
+"""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from .core.formation import jacobian, output
+from .core.leader import Reference
+from .diagnostics import INDEX, SERIES_FIELDS, SIZE
+
+TEAM_KEY = 'wmr_formation_ros/team'
+REFERENCE = '/leader/reference'
+CLOCK = '/clock'
+DIAGNOSTICS = '/diagnostics'
+MARKERS = '/formation/markers'
+TYPES = {
+    'pose': 'geometry_msgs/msg/PoseStamped',
+    'ground_truth': 'nav_msgs/msg/Odometry',
+    'wheel_voltages': 'std_msgs/msg/Float64MultiArray',
+    'controller_state': 'std_msgs/msg/Float64MultiArray',
+    REFERENCE: 'trajectory_msgs/msg/MultiDOFJointTrajectory',
+    CLOCK: 'rosgraph_msgs/msg/Clock',
+    DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
+}
+SERIES_UNKNOWN = ('u_commanded', 'e_measured', 'z_dot_hat', 'v_hat', 'w_norm', 'alpha_m',
+                  'error_signal')
+
+
+def robot_topics(robot, simulator=True):
+    """Per-robot contract topics ``{topic: type}`` (+ controller_state)."""
+    names = ['pose', 'wheel_voltages', 'controller_state'] + \
+        (['ground_truth'] if simulator else [])
+    return {f'/{robot}/{n}': TYPES[n] for n in names}
+
+
+def team_info(config, variant, files, robots, rho, theta, mode, simulator, duration):
+    """JSON-able description of a team, stored in the bag's ``custom_data``."""
+    contents = {}
+    for path in files:
+        try:
+            contents[str(path)] = Path(path).read_text()
+        except OSError:
+            contents[str(path)] = None
+    return {'config': str(config), 'variant': variant, 'files': [str(f) for f in files],
+            'file_contents': contents, 'robots': list(robots),
+            'rho': [float(r) for r in rho], 'theta': [float(t) for t in theta],
+            'mode': mode, 'simulator': bool(simulator), 'duration': duration}
+
+
+class BagWriter:
+    """Thin wrapper of ``rosbags.rosbag2.Writer`` (version 9 = Jazzy, MCAP storage)."""
+
+    def __init__(self, path, info):
+        from rosbags.rosbag2 import StoragePlugin, Writer
+        from rosbags.typesys import get_typestore, Stores
+        self.typestore = get_typestore(Stores.ROS2_JAZZY)
+        self.writer = Writer(Path(path), version=9, storage_plugin=StoragePlugin.MCAP)
+        self.writer.set_custom_data(TEAM_KEY, json.dumps(info))
+        self.writer.open()
+        self.connections = {}
+        self.counts = {}
+
+    def add(self, topic, msgtype, qos=None):
+        """Add a topic; ``qos`` is a dict (see :func:`rosbags_qos`) of the offered QoS."""
+        if topic not in self.connections:
+            profiles = [rosbags_qos(**qos)] if qos else []
+            self.connections[topic] = self.writer.add_connection(
+                topic, msgtype, typestore=self.typestore, offered_qos_profiles=profiles)
+            self.counts[topic] = 0
+        return self.connections[topic]
+
+    def write(self, topic, timestamp_ns, data):
+        """Write serialized CDR ``data`` received at ``timestamp_ns``."""
+        self.writer.write(self.connections[topic], int(timestamp_ns), data)
+        self.counts[topic] += 1
+
+    def close(self):
+        """Finish the bag (writes ``metadata.yaml``)."""
+        self.writer.close()
+
+
+def rosbags_qos(reliable=True, transient_local=False, depth=10):
+    """``rosbags`` QoS profile; infinite durations as rosbag2 writes them."""
+    from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness,
+                                    QosReliability, QosTime)
+    infinite = QosTime(9223372036, 854775807)
+    return Qos(QosHistory.KEEP_LAST, depth,
+               QosReliability.RELIABLE if reliable else QosReliability.BEST_EFFORT,
+               QosDurability.TRANSIENT_LOCAL if transient_local else QosDurability.VOLATILE,
+               infinite, infinite, QosLiveliness.AUTOMATIC, infinite, False)
+
+
+def read_info(path):
+    """Team description stored in a bag (``custom_data``), or ``None``."""
+    meta = yaml.safe_load((Path(path) / 'metadata.yaml').read_text())
+    custom = meta['rosbag2_bagfile_information'].get('custom_data') or {}
+    return json.loads(custom[TEAM_KEY]) if TEAM_KEY in custom else None
+
+
+def read_messages(path, topics=None):
+    """Return ``{topic: [(receive_ns, msg), ...]}`` of a bag, deserialized."""
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import get_typestore, Stores
+    store = get_typestore(Stores.ROS2_JAZZY)
+    out = {}
+    with Reader(Path(path)) as reader:
+        conns = [c for c in reader.connections if topics is None or c.topic in topics]
+        for conn, timestamp, raw in reader.messages(connections=conns):
+            out.setdefault(conn.topic, []).append(
+                (timestamp, store.deserialize_cdr(raw, conn.msgtype)))
+    return out
+
+
+def _ns(stamp):
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def _yaw(q):
+    return float(np.arctan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z)))
+
+
+def _hold_index(src_ns, query_ns):
+    """Index of the newest source stamp not after each query (-1 if none)."""
+    return np.searchsorted(np.asarray(src_ns, dtype=np.int64), query_ns, side='right') - 1
+
+
+def _held(src_ns, values, query_ns, width):
+    idx = _hold_index(src_ns, query_ns)
+    out = np.full((len(query_ns), width), np.nan)
+    ok = idx >= 0
+    if len(values):
+        out[ok] = np.asarray(values, dtype=float)[idx[ok]]
+    return out
+
+
+def _leader(references, stamps):
+    """Leader pose, velocity, acceleration at each stamp (extrapolated newest reference)."""
+    parsed = []
+    for _recv, msg in references:
+        point = msg.points[0]
+        tr, vel, acc = point.transforms[0], point.velocities[0], point.accelerations[0]
+        parsed.append((_ns(msg.header.stamp),
+                       np.array([tr.translation.x, tr.translation.y, _yaw(tr.rotation)]),
+                       np.array([vel.linear.x, vel.linear.y, vel.angular.z]),
+                       np.array([acc.linear.x, acc.linear.y, acc.angular.z])))
+    parsed.sort(key=lambda r: r[0])
+    ref_ns = [r[0] for r in parsed]
+    out = np.full((3, len(stamps), 3), np.nan)
+    for k, i in enumerate(_hold_index(ref_ns, stamps)):
+        if i < 0:
+            continue
+        stamp, p, p_dot, p_ddot = parsed[i]
+        ref = Reference(stamp * 1e-9, p, p_dot, p_ddot)
+        if stamp != stamps[k]:
+            ref = ref.extrapolate(stamps[k] * 1e-9)
+        out[0, k], out[1, k], out[2, k] = ref.p, ref.p_dot, ref.p_ddot
+    return out
+
+
+def read_series(path):
+    """Return ``(series, info)`` of a bag: the series of ``simulate()`` and the team."""
+    info = read_info(path)
+    if info is None:
+        raise ValueError(f'{path}: no {TEAM_KEY!r} in custom_data (not recorded by '
+                         'wmr-formation run)')
+    msgs = read_messages(path)
+    robots = info['robots']
+    rho, theta = np.array(info['rho']), np.array(info['theta'])
+    source = 'ground_truth' if info['simulator'] else 'pose'
+
+    def samples(robot):
+        rows = []
+        for recv, msg in msgs.get(f'/{robot}/{source}', []):
+            pose = msg.pose.pose if source == 'ground_truth' else msg.pose
+            v = ([msg.twist.twist.linear.x, msg.twist.twist.angular.z]
+                 if source == 'ground_truth' else [np.nan, np.nan])
+            rows.append((_ns(msg.header.stamp), recv,
+                         [pose.position.x, pose.position.y, _yaw(pose.orientation)], v))
+        rows.sort(key=lambda r: r[0])
+        return rows
+
+    base = samples(robots[0])
+    if not base:
+        raise ValueError(f'{path}: no /{robots[0]}/{source} messages')
+    stamps = np.array([r[0] for r in base], dtype=np.int64)
+    n, steps = len(robots), len(stamps)
+    pose = np.full((steps, n, 3), np.nan)
+    v = np.full((steps, n, 2), np.nan)
+    u = np.full((steps, n, 2), np.nan)
+    series = {key: np.full((steps, n, 2), np.nan) for key in SERIES_UNKNOWN}
+    measured = np.full((steps, n, 3), np.nan)
+    for i, robot in enumerate(robots):
+        rows = base if i == 0 else samples(robot)
+        src = [r[0] for r in rows]
+        pose[:, i] = _held(src, [r[2] for r in rows], stamps, 3)
+        v[:, i] = _held(src, [r[3] for r in rows], stamps, 2)
+        measured_rows = [(_ns(m.header.stamp), [m.pose.position.x, m.pose.position.y,
+                                                _yaw(m.pose.orientation)])
+                         for _r, m in msgs.get(f'/{robot}/pose', [])]
+        measured_rows.sort(key=lambda r: r[0])
+        measured[:, i] = _held([r[0] for r in measured_rows], [r[1] for r in measured_rows],
+                               stamps, 3)
+        volts = msgs.get(f'/{robot}/wheel_voltages', [])
+        values = [list(m.data)[:2] for _r, m in volts]
+        if info['mode'] == 'lockstep':
+            count = min(len(values), steps)
+            u[:count, i] = np.asarray(values[:count], dtype=float).reshape(-1, 2)
+        else:
+            # voltage held over step k: newest received before step k+1 was received
+            recv_next = np.array([r[1] for r in rows[1:]] + [np.iinfo(np.int64).max],
+                                 dtype=np.int64)
+            recv_next = recv_next[_hold_index(src, stamps).clip(0)]
+            u[:, i] = _held([r for r, _m in volts], values, recv_next - 1, 2)
+        state = [(round(float(m.data[INDEX['t']]) * 1e9), list(m.data))
+                 for _r, m in msgs.get(f'/{robot}/controller_state', []) if len(m.data) == SIZE]
+        if state:
+            state.sort(key=lambda r: r[0])
+            rows_state = _held([s[0] for s in state], [s[1] for s in state], stamps, SIZE)
+            for key, fields in SERIES_FIELDS.items():
+                series[key][:, i] = rows_state[:, [INDEX[f] for f in fields]]
+    leader, leader_dot, leader_ddot = _leader(msgs.get(REFERENCE, []), stamps)
+    z = output(pose, rho, theta)
+    series.update(
+        t=(stamps - stamps[0]) * 1e-9, stamp_ns=stamps, pose=pose, pose_measured=measured,
+        v=v, u=u, leader=leader, leader_dot=leader_dot, leader_ddot=leader_ddot, z=z,
+        e=z - leader[:, None, :2],
+        z_dot=np.einsum('knij,knj->kni', jacobian(pose, rho, theta), v))
+    return series, info
+
+
+def load_any(path):
+    """Series, robots and a title of a bag directory or an offline result directory."""
+    path = Path(path)
+    if (path / 'metadata.yaml').exists():
+        series, info = read_series(path)
+        title = f"{info['config']} ({info['variant']}), {info['mode']}, bag {path.name}"
+        return series, info['robots'], title
+    if (path / 'series.npz').exists():
+        from .results import load_series
+        series = load_series(path)
+        robots = [str(r) for r in series.pop('robots', [])]
+        if not robots:
+            meta = json.loads((path / 'metrics.json').read_text())
+            robots = [f['name'] for f in meta['followers']]
+        return series, robots, f'result {path.name}'
+    raise FileNotFoundError(f'{path}: neither a rosbag2 directory (metadata.yaml) nor a '
+                            'result directory (series.npz)')

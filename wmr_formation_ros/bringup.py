@@ -1,0 +1,388 @@
+"""
+``wmr-formation run``: bring a formation team up as ROS 2 processes, watch, record, report.
+
+The team (:func:`wmr_formation_ros.team.team_specs`) runs as one process per node on an
+isolated ROS domain (a free random ``ROS_DOMAIN_ID`` in 1..101 unless given, with
+``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``).  The bringup process itself runs one
+rclpy node that
+
+* shows the progress (simulated time and the worst formation error ``||e_i||``, from
+  ``/<robot>/ground_truth`` -- or ``pose`` without simulator -- and the leader
+  reference);
+* with ``--record DIR`` writes every contract topic as received (serialized CDR,
+  receive time as timestamp) into a rosbag2 MCAP bag (:class:`bag.BagWriter`).
+
+At the end (the simulator reached ``duration``, the wall-clock ``duration`` passed
+without simulator, or Ctrl-C) every child gets SIGINT (followers publish zero
+voltages, the simulator writes its record), then SIGTERM and SIGKILL after a timeout.
+``metrics.json`` + ``series.npz`` (:func:`results.save_run`), ``fig5.png``,
+``overview.png`` and the Table II-style summary follow.  The series come from the
+simulator's record (its ground truth), completed by the bag's controller state if any;
+without simulator from the bag (one is recorded into ``OUTPUT/bag`` if not asked for).
+"""
+
+import importlib
+import os
+from pathlib import Path
+import random
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from .bag import BagWriter, CLOCK, DIAGNOSTICS, REFERENCE, robot_topics, SERIES_UNKNOWN, TYPES
+from .bag import read_series, team_info
+from .core.formation import output
+from .core.metrics import compute_metrics
+from .results import format_summary, save_run
+from .team import load, team_specs
+
+DOMAIN_RANGE = (1, 101)
+STOP_TIMEOUT = 8.0     # s between SIGINT and SIGTERM, and between SIGTERM and SIGKILL
+
+
+def domain_is_free(domain_id):
+    """Return whether no local DDS participant 0 holds the domain's unicast port."""
+    port = 7400 + 250 * int(domain_id) + 10   # RTPS well-known port of participant 0
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        try:
+            sock.bind(('0.0.0.0', port))
+        except OSError:
+            return False
+    return True
+
+
+def free_domain_id(rng=None):
+    """Random ROS domain id in 1..101 that no local participant uses."""
+    ids = list(range(DOMAIN_RANGE[0], DOMAIN_RANGE[1] + 1))
+    (rng or random.SystemRandom()).shuffle(ids)
+    for domain_id in ids:
+        if domain_is_free(domain_id):
+            return domain_id
+    raise RuntimeError('no free ROS domain id in 1..101')
+
+
+def child_env(domain_id, log_dir, base=None):
+    """Environment of the team's processes: isolated domain, localhost discovery."""
+    env = dict(os.environ if base is None else base)
+    env['ROS_DOMAIN_ID'] = str(domain_id)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env.pop('ROS_LOCALHOST_ONLY', None)
+    env.pop('ROS_STATIC_PEERS', None)
+    env.setdefault('ROS_LOG_DIR', str(log_dir))
+    if not env.get('AMENT_PREFIX_PATH'):
+        env['AMENT_PREFIX_PATH'] = sys.prefix
+    env['PYTHONUNBUFFERED'] = '1'
+    return env
+
+
+class Child:
+    """One started node process; output to ``<log_dir>/<tag>.log``."""
+
+    def __init__(self, spec, env, log_dir):
+        self.spec = spec
+        tag = spec.fqn.strip('/').replace('/', '.')
+        self.log_path = Path(log_dir) / f'{tag}.log'
+        self.log = open(self.log_path, 'w')
+        self.proc = subprocess.Popen(spec.command(), env=env, stdout=self.log,
+                                     stderr=subprocess.STDOUT, start_new_session=True)
+
+    def signal(self, sig):
+        """Send ``sig`` to the child's process group (if it still runs)."""
+        if self.proc.poll() is None:
+            try:
+                os.killpg(self.proc.pid, sig)
+            except ProcessLookupError:
+                pass
+
+    def tail(self, lines=15):
+        """Last lines of the child's output."""
+        self.log.flush()
+        return '\n'.join(self.log_path.read_text().splitlines()[-lines:])
+
+
+def message_class(msgtype):
+    """Message class of ``pkg/msg/Type`` (without rosidl_runtime_py)."""
+    package, _msg, name = msgtype.split('/')
+    return getattr(importlib.import_module(f'{package}.msg'), name)
+
+
+def _qos_dict(profile):
+    from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+    return {'reliable': profile.reliability == ReliabilityPolicy.RELIABLE,
+            'transient_local': profile.durability == DurabilityPolicy.TRANSIENT_LOCAL,
+            'depth': int(profile.depth)}
+
+
+class Monitor:
+    """The bringup's rclpy node: progress from the topics, optional bag recording."""
+
+    def __init__(self, domain_id, robots, rho, theta, simulator, lockstep, bag=None):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from rclpy.serialization import deserialize_message
+        from rclpy.signals import SignalHandlerOptions
+        from .ros import qos
+        self.rclpy, self.deserialize = rclpy, deserialize_message
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=int(domain_id),
+                   signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node('formation_bringup', context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.robots, self.rho, self.theta = list(robots), np.asarray(rho), np.asarray(theta)
+        self.bag = bag
+        self.source = 'ground_truth' if simulator else 'pose'
+        self.latest = {}
+        self.first_stamp = None
+        offered = {'pose': qos.POSE, 'ground_truth': qos.GROUND_TRUTH,
+                   'wheel_voltages': qos.VOLTAGES, 'controller_state': qos.VOLTAGES,
+                   REFERENCE: qos.REFERENCE_PUB, CLOCK: qos.CLOCK_PUB,
+                   DIAGNOSTICS: QoSProfile(depth=10)}
+        topics = {}
+        # wheel voltages first: within one wait the executor takes them before the
+        # ground truth of the next step (bag.read_series aligns by receive order)
+        for robot in self.robots:
+            for topic, msgtype in sorted(robot_topics(robot, simulator).items(),
+                                         key=lambda kv: 'wheel_voltages' not in kv[0]):
+                topics[topic] = (msgtype, offered[topic.rsplit('/', 1)[1]], 'controller_state'
+                                 in topic)
+        topics[REFERENCE] = (TYPES[REFERENCE], offered[REFERENCE], False)
+        if lockstep:
+            topics[CLOCK] = (TYPES[CLOCK], offered[CLOCK], False)
+        topics[DIAGNOSTICS] = (TYPES[DIAGNOSTICS], offered[DIAGNOSTICS], True)
+        for topic, (msgtype, profile, lazy) in topics.items():
+            sub_qos = QoSProfile(depth=1000, reliability=profile.reliability,
+                                 durability=(DurabilityPolicy.TRANSIENT_LOCAL
+                                             if profile.durability
+                                             == DurabilityPolicy.TRANSIENT_LOCAL
+                                             else DurabilityPolicy.VOLATILE))
+            if profile.reliability == ReliabilityPolicy.BEST_EFFORT:
+                sub_qos.reliability = ReliabilityPolicy.BEST_EFFORT
+            if bag is not None and not lazy:
+                bag.add(topic, msgtype, _qos_dict(profile))
+            self.node.create_subscription(
+                message_class(msgtype), topic,
+                lambda data, t=topic, m=msgtype, p=profile, z=lazy: self._on_raw(t, m, p, z,
+                                                                               data),
+                sub_qos, raw=True)
+
+    def _on_raw(self, topic, msgtype, profile, lazy, data):
+        if self.bag is not None:
+            if lazy:
+                self.bag.add(topic, msgtype, _qos_dict(profile))
+            self.bag.write(topic, time.time_ns(), data)
+        self.latest[topic] = data
+
+    def spin(self, seconds):
+        """Process callbacks for about ``seconds``."""
+        deadline = time.monotonic() + seconds
+        while True:
+            self.executor.spin_once(timeout_sec=max(0.0, min(0.05, deadline
+                                                              - time.monotonic())))
+            if time.monotonic() >= deadline:
+                return
+
+    def status(self):
+        """Return ``(simulated seconds, max ||e_i||)`` from the newest messages, or None."""
+        from geometry_msgs.msg import PoseStamped
+        from nav_msgs.msg import Odometry
+        from trajectory_msgs.msg import MultiDOFJointTrajectory
+        from .ros.conversions import msg_to_reference, time_to_ns
+        raw = [self.latest.get(f'/{r}/{self.source}') for r in self.robots]
+        if raw[0] is None:
+            return None
+        cls = Odometry if self.source == 'ground_truth' else PoseStamped
+        msgs = [self.deserialize(d, cls) if d is not None else None for d in raw]
+        stamp = time_to_ns(msgs[0].header.stamp)
+        if self.first_stamp is None:
+            self.first_stamp = stamp
+        t = (stamp - self.first_stamp) * 1e-9
+        if REFERENCE not in self.latest:
+            return t, float('nan')
+        _s, _f, ref = msg_to_reference(self.deserialize(self.latest[REFERENCE],
+                                                        MultiDOFJointTrajectory))
+        poses = np.full((len(self.robots), 3), np.nan)
+        for i, msg in enumerate(msgs):
+            if msg is None:
+                continue
+            pose = msg.pose.pose if cls is Odometry else msg.pose
+            q = pose.orientation
+            yaw = np.arctan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y * q.y + q.z * q.z))
+            poses[i] = pose.position.x, pose.position.y, yaw
+        e = output(poses, self.rho, self.theta) - ref.p[:2]
+        return t, float(np.nanmax(np.linalg.norm(e, axis=1)))
+
+    def close(self):
+        """Destroy the node and shut its context down."""
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.rclpy.try_shutdown(context=self.context)
+
+
+def stop_children(children, monitor=None, timeout=STOP_TIMEOUT):
+    """SIGINT every child, then SIGTERM and SIGKILL after ``timeout``; return exit codes."""
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+        for child in children:
+            child.signal(sig)
+        deadline = time.monotonic() + timeout
+        while any(c.proc.poll() is None for c in children) and time.monotonic() < deadline:
+            if monitor is not None:
+                monitor.spin(0.05)
+            else:
+                time.sleep(0.05)
+        if all(c.proc.poll() is not None for c in children):
+            break
+    codes = []
+    for child in children:
+        try:
+            codes.append(child.proc.wait(5))
+        except subprocess.TimeoutExpired:
+            codes.append(None)
+        child.log.close()
+    return codes
+
+
+def _merge_controller_state(series, extra):
+    """Fill the record's unknown internal signals from a bag's series (same steps)."""
+    if extra is None or len(extra['t']) < len(series['t']):
+        return series
+    k = len(series['t'])
+    if not np.allclose(extra['t'][:k], series['t'], atol=1e-6):
+        return series
+    for key in SERIES_UNKNOWN:
+        if np.isfinite(extra[key][:k]).any():
+            series[key] = extra[key][:k]
+    return series
+
+
+def run(config, variant='default', duration=None, lockstep=True, simulator=True,
+        record=None, output_dir='results/run', domain_id=None, extra=(), visualize=False,
+        progress=True, stream=sys.stdout):
+    """Bring the team up, run, stop, write the results; return the exit status."""
+    from .ros.record import load_series as load_record
+    output_dir = Path(output_dir)
+    output_dir.mkdir(parents=True, exist_ok=True)
+    log_dir = output_dir / 'logs'
+    log_dir.mkdir(exist_ok=True)
+    files, scenario = load(config, variant, extra)
+    robots = scenario.robots
+    rho, theta = scenario.formation()
+    duration = scenario.duration if duration is None else float(duration)
+    record_npz = output_dir / 'record.npz' if simulator else None
+    specs = team_specs(config, variant, simulator, lockstep, duration, record_npz, extra,
+                       visualize)
+    if not simulator and record is None:
+        record = output_dir / 'bag'
+    domain_id = free_domain_id() if domain_id is None else int(domain_id)
+    env = child_env(domain_id, log_dir / 'ros')
+    os.environ.update({k: env[k] for k in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE',
+                                           'ROS_LOG_DIR', 'AMENT_PREFIX_PATH')})
+    os.environ.pop('ROS_LOCALHOST_ONLY', None)
+    mode = 'lockstep' if lockstep else 'realtime'
+    info = team_info(config, variant, files, robots, rho, theta, mode, simulator, duration)
+    info['domain_id'] = domain_id
+    bag = None
+    if record is not None:
+        record = Path(record)
+        if record.exists():
+            raise FileExistsError(f'{record} exists; rosbag2 needs a new directory')
+        bag = BagWriter(record, info)
+    print(f'team {robots} ({mode}, {"simulator" if simulator else "hardware"}) on '
+          f'ROS_DOMAIN_ID={domain_id}; logs in {log_dir}', file=stream, flush=True)
+    stop = {'count': 0}
+
+    def on_signal(_signum, _frame):
+        stop['count'] += 1
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    monitor = children = bar = None
+    failed = []
+    start = time.perf_counter()
+    try:
+        monitor = Monitor(domain_id, robots, rho, theta, simulator, lockstep, bag)
+        # the simulator last: the followers and this recorder are up when it starts
+        ordered = [s for s in specs if s.executable != 'plant_simulator'] + \
+            [s for s in specs if s.executable == 'plant_simulator']
+        children = []
+        for spec in ordered:
+            children.append(Child(spec, env, log_dir))
+        sim = next((c for c in children if c.spec.executable == 'plant_simulator'), None)
+        if progress:
+            from tqdm import tqdm
+            bar = tqdm(total=round(duration, 2), unit='s', desc=mode, mininterval=0.5,
+                       bar_format='{desc}: {n:.2f}/{total} s sim |{bar}| {elapsed} '
+                                  '{postfix}', file=sys.stderr)
+        wall_start = time.monotonic()
+        while not stop['count']:
+            monitor.spin(0.25)
+            dead = [c for c in children if c.proc.poll() is not None]
+            if sim is not None and sim in dead and sim.proc.returncode == 0:
+                break
+            if dead:
+                failed = dead
+                break
+            if not simulator and time.monotonic() - wall_start >= duration:
+                break
+            status = monitor.status()
+            if bar is not None and status is not None:
+                bar.n = round(min(status[0], duration), 2)
+                bar.set_postfix_str(f'max |e| {status[1]:.3f} m', refresh=True)
+        if bar is not None:
+            bar.close()
+        if stop['count']:
+            print('interrupted, stopping the team', file=stream, flush=True)
+        codes = stop_children(children, monitor)
+        monitor.spin(0.3)   # the followers' last (zero) voltages
+    finally:
+        if children is not None and any(c.proc.poll() is None for c in children):
+            stop_children([c for c in children if c.proc.poll() is None], None, 2.0)
+        if monitor is not None:
+            monitor.close()
+        if bag is not None:
+            bag.close()
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+    wall = time.perf_counter() - start
+    for child in failed:
+        if child.proc.returncode not in (0, None):
+            print(f'{child.spec.fqn} exited with {child.proc.returncode}:\n{child.tail()}',
+                  file=stream, flush=True)
+    bad = [(c.spec.fqn, code) for c, code in zip(children, codes) if code not in (0, None)
+           and code != -signal.SIGINT]
+    bag_series = read_series(record)[0] if record is not None else None
+    if simulator:
+        if not record_npz.exists():
+            print('the simulator wrote no record; no results', file=stream)
+            return 1
+        series = load_record(record_npz, rho, theta)
+        series.pop('robots', None)
+        series = _merge_controller_state(series, bag_series)
+    else:
+        series = bag_series
+    if len(series['t']) < 2:
+        print('fewer than two control steps recorded; no results', file=stream)
+        return 1
+    metrics = compute_metrics(series, robots)
+    run_info = {'scenario': str(config), 'controller': scenario.follower_params(
+        robots[0]).get('controller'), 'variant': variant, 'files': files, 'robots': robots,
+        'mode': mode, 'simulator': simulator, 'domain_id': domain_id, 'wall_time_s': wall,
+        'bag': str(record) if record is not None else None,
+        'interrupted': bool(stop['count'])}
+    save_run(output_dir, series, metrics, run_info)
+    from .plotting import plot_overview, plot_run
+    title = f'{config} ({variant}) over ROS 2, {mode}'
+    plot_run(series, robots, output_dir / 'fig5.png', title)
+    plot_overview(series, robots, output_dir / 'overview.png', title)
+    print(format_summary(metrics, f'{title}: {metrics["duration_s"]:.2f} s simulated in '
+                                  f'{wall:.1f} s wall'), file=stream)
+    print(f'results in {output_dir}' + (f', bag in {record}' if record else ''), file=stream,
+          flush=True)
+    if bad or failed:
+        print(f'processes that failed: {bad or [c.spec.fqn for c in failed]}', file=stream)
+        return 1
+    return 0

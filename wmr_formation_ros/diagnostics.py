@@ -1,0 +1,88 @@
+"""
+Diagnostics interface of the follower controller (docs/diagnostics.md); no ROS import.
+
+Each follower publishes, once per processed pose:
+
+* ``/<robot>/controller_state`` (``std_msgs/Float64MultiArray``, reliable, volatile,
+  keep last 10 -- the ``qos.VOLTAGES`` profile): the numbers of
+  :data:`CONTROLLER_STATE_FIELDS`, in that order, ``layout`` left empty;
+* ``/diagnostics`` (``diagnostic_msgs/DiagnosticArray``, default QoS, throttled to
+  about 1 Hz): one status named :func:`status_name`, level :data:`OK`, :data:`WARN`
+  (a wheel voltage saturates) or :data:`ERROR` (fail-safe: zero voltages because the
+  pose or the reference is rejected or missing), key-values :data:`DIAGNOSTIC_KEYS`.
+
+:func:`pack_state` builds the array, :func:`unpack_state` reads it back; the bag
+tools (:mod:`wmr_formation_ros.bag`) turn the rows into the series of
+:func:`wmr_formation_ros.core.simulation.simulate`.
+"""
+
+import numpy as np
+
+CONTROLLER_STATE_FIELDS = (
+    't',            # s, stamp of the pose this step answered (header stamp, sim or wall)
+    'e1', 'e2',     # m, measured formation error z(p_measured) - z_d (controller's view)
+    'z_dot_hat1', 'z_dot_hat2',   # m/s, observer estimate of the output rate
+    'v1_hat', 'v2_hat',           # m/s, rad/s, estimated body velocity
+    'w1_norm', 'w2_norm',         # norms of the NN weights
+    'alpha_m1', 'alpha_m2',       # robust-term estimates alpha_M
+    'u_r_cmd', 'u_l_cmd',         # V, commanded voltages before saturation
+    'u_r', 'u_l',                 # V, published (saturated) voltages
+    'failsafe',                   # 1.0 when zero voltages were sent instead of the law
+)
+INDEX = {name: i for i, name in enumerate(CONTROLLER_STATE_FIELDS)}
+SIZE = len(CONTROLLER_STATE_FIELDS)
+
+CONTROLLER_STATE_TOPIC = 'controller_state'   # relative: /<robot>/controller_state
+DIAGNOSTICS_TOPIC = '/diagnostics'
+OK, WARN, ERROR = 0, 1, 2   # diagnostic_msgs/DiagnosticStatus levels
+DIAGNOSTIC_KEYS = ('e1', 'e2', 'v1_hat', 'v2_hat', 'w1_norm', 'w2_norm', 'alpha_m1',
+                   'alpha_m2', 'u_right_commanded', 'u_left_commanded', 'state')
+STATES = ('running', 'saturating', 'failsafe', 'waiting')   # values of key 'state'
+
+# series key of core.simulation.simulate -> fields of the controller state
+SERIES_FIELDS = {
+    'e_measured': ('e1', 'e2'),
+    'z_dot_hat': ('z_dot_hat1', 'z_dot_hat2'),
+    'v_hat': ('v1_hat', 'v2_hat'),
+    'w_norm': ('w1_norm', 'w2_norm'),
+    'alpha_m': ('alpha_m1', 'alpha_m2'),
+    'u_commanded': ('u_r_cmd', 'u_l_cmd'),
+}
+
+
+def status_name(robot):
+    """``DiagnosticStatus.name`` of a follower, e.g. ``follower_1/follower_controller``."""
+    return f'{robot}/follower_controller'
+
+
+def pack_state(t, out, failsafe=False):
+    """
+    Build the controller-state array of one step.
+
+    ``out`` is the :class:`ControlOutput` of one robot's controller (arrays with a
+    leading robot axis of length 1, as the follower node calls it).
+    """
+    row = np.empty(SIZE)
+    row[INDEX['t']] = t
+    row[1:3] = np.ravel(out.e)[:2]
+    row[3:5] = np.ravel(out.z_dot_hat)[:2]
+    row[5:7] = np.ravel(out.v_hat)[:2]
+    row[7:9] = np.ravel(out.w_norm)[:2]
+    row[9:11] = np.ravel(out.alpha_m)[:2]
+    row[11:13] = np.ravel(out.u_commanded)[:2]
+    row[13:15] = np.ravel(out.u)[:2]
+    row[15] = 1.0 if failsafe else 0.0
+    return row
+
+
+def unpack_state(data):
+    """Return the controller-state array as ``{field: value}``; ValueError if malformed."""
+    data = np.asarray(data, dtype=float)
+    if data.shape != (SIZE,):
+        raise ValueError(f'controller_state: expected {SIZE} values, got {data.size}')
+    return {name: float(data[i]) for i, name in INDEX.items()}
+
+
+def level_of(state):
+    """Diagnostic level of a ``state`` value."""
+    return {'running': OK, 'waiting': OK, 'saturating': WARN, 'failsafe': ERROR}[state]

@@ -1,0 +1,245 @@
+"""
+Plant simulator node: the whole team's robots and pose sensor.
+
+Runs :class:`wmr_formation_ros.core.simulation.World` (plant + seeded sensor) for
+the robots named in ``robots``; initial poses come from ``initial_poses.<robot>``.
+Per robot it publishes ``<robot>/pose`` (PoseStamped, measured, sensor-data QoS)
+and ``<robot>/ground_truth`` (Odometry, true pose and body twist) and holds the
+newest ``<robot>/wheel_voltages`` (zero-order hold; zeros until the first).
+
+* ``mode: realtime``: a wall-clock timer at ``rate`` Hz integrates the plant over
+  the elapsed time and publishes.
+* ``mode: lockstep``: publishes ``/clock`` = ``t_k = k control_period`` and the
+  poses measured for step ``k``, waits for one new voltage message per robot (at
+  most ``lockstep_timeout`` s, then holds the old ones and warns), advances the
+  plant by one period and goes on: the offline loop of :mod:`core.simulation`,
+  across processes.  It starts once every follower is connected.
+
+``duration`` > 0 ends the run (exit status 0) after that much simulated time;
+``record_path`` (non-empty) saves a record (:mod:`wmr_formation_ros.ros.record`)
+at the end or on SIGINT/SIGTERM.
+"""
+
+import numpy as np
+from rclpy.clock import Clock, ClockType
+from rclpy.parameter import Parameter
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
+from rosgraph_msgs.msg import Clock as ClockMsg
+from std_msgs.msg import Float64MultiArray
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+from ..core.simulation import World
+from ..core.timing import step_seconds, to_ns, to_s
+from ..ros import qos
+from ..ros.conversions import (clock_msg, msg_to_reference, msg_to_voltages, odometry_msg,
+                               pose_to_msg)
+from ..ros.parameters import BIG, ParameterSet, shipped_specs, Spec
+from ..ros.record import Recorder
+from ..ros.runtime import FormationNode, main_for
+
+NAME = 'plant_simulator'
+MODES = ('realtime', 'lockstep')
+D, S = Parameter.Type.DOUBLE, Parameter.Type.STRING
+RESEND_NS = 200_000_000   # lockstep: re-send unanswered poses after 0.2 s
+
+
+def simulator_specs():
+    """Parameters declared before ``robots`` is known."""
+    specs = shipped_specs('control_period', 'voltage_limit', 'robot', 'plant', 'sensor',
+                          read_only=True)
+    specs.update({
+        'world_frame': Spec('frame_id of the published poses', read_only=True),
+        'robots': Spec('names of the simulated robots (topic prefixes)',
+                       type=Parameter.Type.STRING_ARRAY, required=True, read_only=True),
+        'mode': Spec('realtime (wall clock) | lockstep (publishes /clock, waits for voltages)',
+                     type=S, default='realtime', read_only=True,
+                     constraints='one of: realtime, lockstep'),
+        'rate': Spec('Hz, integration and publishing rate in realtime mode', type=D,
+                     default=50.0, range=(1e-3, BIG), read_only=True),
+        'duration': Spec('s of simulated time after which the node exits; 0 = forever',
+                         type=D, default=0.0, range=(0.0, BIG), read_only=True),
+        'record_path': Spec('.npz file written at the end of the run; empty = no record',
+                            type=S, default='', read_only=True),
+        'lockstep_timeout': Spec('s of wall time to wait for the voltages of a step',
+                                 type=D, default=5.0, range=(0.0, BIG)),
+    })
+    return specs
+
+
+class PlantSimulator(FormationNode):
+    """Simulates the team and bridges it to the pose/voltage topics."""
+
+    def __init__(self):
+        super().__init__(NAME)
+        self.params = ParameterSet(self, simulator_specs())
+        view = self.params.view
+        if view['mode'] not in MODES:
+            raise ValueError(f"parameter 'mode' must be one of {MODES}, not {view['mode']!r}")
+        self.robots = list(view['robots'])
+        if not self.robots or len(set(self.robots)) != len(self.robots):
+            raise ValueError("parameter 'robots' must be a non-empty list of unique names")
+        self.params.declare({
+            f'initial_poses.{r}': Spec(f'initial pose [x m, y m, phi rad] of {r}',
+                                       type=Parameter.Type.DOUBLE_ARRAY, required=True,
+                                       read_only=True)
+            for r in self.robots})
+        poses = []
+        for r in self.robots:
+            pose = np.asarray(view[f'initial_poses.{r}'], dtype=float)
+            if pose.shape != (3,) or not np.all(np.isfinite(pose)):
+                raise ValueError(f"parameter 'initial_poses.{r}' must be 3 finite numbers")
+            poses.append(pose)
+        self.world = World(view, np.array(poses))
+        self.frame = view['world_frame']
+        self.mode = view['mode']
+        self.period_ns = to_ns(view['control_period'])
+        self.duration = float(view['duration'])
+        self.record_path = view['record_path']
+        self.recorder = Recorder(self.robots, self.mode) if self.record_path else None
+        n = len(self.robots)
+        self.u_hold = np.zeros((n, 2))
+        self.pose_pubs = [self.create_publisher(PoseStamped, f'{r}/pose', qos.POSE)
+                          for r in self.robots]
+        self.truth_pubs = [self.create_publisher(Odometry, f'{r}/ground_truth',
+                                                 qos.GROUND_TRUTH) for r in self.robots]
+        self.voltage_subs = [
+            self.create_subscription(Float64MultiArray, f'{r}/wheel_voltages',
+                                     lambda msg, i=i: self._on_voltages(i, msg), qos.VOLTAGES)
+            for i, r in enumerate(self.robots)]
+        if self.recorder is not None:
+            self.create_subscription(MultiDOFJointTrajectory, '/leader/reference',
+                                     self._on_reference, qos.REFERENCE_SUB)
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.k = 0
+        self.awaiting = set()
+        self.deadline = None
+        if self.mode == 'lockstep':
+            self.steps = int(round(self.duration * 1e9 / self.period_ns))
+            self.clock_pub = self.create_publisher(ClockMsg, '/clock', qos.CLOCK_PUB)
+            self.started = False
+            self.create_timer(0.02, self._watch, clock=self.steady)
+        else:
+            self.t0_ns = None
+            self.last_ns = None
+            self.create_timer(1.0 / view['rate'], self._on_realtime_tick)
+        self.get_logger().info(f'{self.mode} simulation of {self.robots}')
+
+    # -- inputs -------------------------------------------------------------
+    def _on_voltages(self, i, msg):
+        try:
+            self.u_hold[i] = msg_to_voltages(msg)
+        except ValueError as exc:
+            self.get_logger().warning(f'{self.robots[i]}: {exc}; holding zero voltages',
+                                      throttle_duration_sec=1.0)
+            self.u_hold[i] = 0.0
+        if self.mode == 'lockstep' and i in self.awaiting:
+            self.awaiting.discard(i)
+            if not self.awaiting:
+                self._advance_lockstep()
+
+    def _on_reference(self, msg):
+        try:
+            stamp, _frame, ref = msg_to_reference(msg)
+        except ValueError:
+            return
+        self.recorder.add_reference(stamp, ref)
+
+    # -- publishing ---------------------------------------------------------
+    def _publish(self, stamp_ns):
+        """Measure and publish every robot's pose and ground truth; return measured."""
+        measured = self.world.measure()
+        p, v = self.world.plant.p, self.world.plant.v
+        for i, robot in enumerate(self.robots):
+            self.pose_pubs[i].publish(pose_to_msg(measured[i], stamp_ns, self.frame))
+            self.truth_pubs[i].publish(odometry_msg(p[i], v[i], stamp_ns, self.frame,
+                                                    f'{robot}/base_link'))
+        return measured
+
+    # -- lockstep -----------------------------------------------------------
+    def _connected(self):
+        """Return whether every follower and a /clock listener are matched."""
+        return (all(p.get_subscription_count() > 0 for p in self.pose_pubs)
+                and all(s.get_publisher_count() > 0 for s in self.voltage_subs)
+                and self.clock_pub.get_subscription_count() > 0)
+
+    def _watch(self):
+        if not self.started:
+            if self._connected():
+                self.started = True
+                self.get_logger().info('all followers connected, starting lockstep')
+                self._publish_step()
+            return
+        now = self.steady.now().nanoseconds
+        if self.awaiting and now > self.resend_at:
+            # a best-effort pose can be lost (typically right after discovery): re-send
+            # the same measurement; a follower that already answered ignores it
+            self.resend_at = now + RESEND_NS
+            for i in self.awaiting:
+                self.pose_pubs[i].publish(pose_to_msg(self.measured[i], self.k * self.period_ns,
+                                                      self.frame))
+        if self.awaiting and now > self.deadline:
+            missing = [self.robots[i] for i in sorted(self.awaiting)]
+            self.get_logger().warning(f'step {self.k}: no voltages from {missing} within '
+                                      f"{self.params.view['lockstep_timeout']} s; holding")
+            self.awaiting.clear()
+            self._advance_lockstep()
+
+    def _publish_step(self):
+        stamp = self.k * self.period_ns
+        self.clock_pub.publish(clock_msg(stamp))
+        self.p_before = self.world.plant.p.copy()
+        self.v_before = self.world.plant.v.copy()
+        self.awaiting = set(range(len(self.robots)))
+        now = self.steady.now().nanoseconds
+        self.deadline = now + to_ns(self.params.view['lockstep_timeout'])
+        self.resend_at = now + RESEND_NS
+        self.measured = self._publish(stamp)
+
+    def _advance_lockstep(self):
+        applied = self.world.advance(self.u_hold, self.period_ns * 1e-9)
+        stamp = self.k * self.period_ns
+        if self.recorder is not None:
+            self.recorder.add(to_s(stamp), stamp, self.p_before, self.v_before, self.measured,
+                              applied)
+        self.k += 1
+        if self.steps and self.k >= self.steps:
+            self.get_logger().info(f'duration {self.duration} s reached')
+            self.finish(0)
+            return
+        self._publish_step()
+
+    # -- real time ----------------------------------------------------------
+    def _on_realtime_tick(self):
+        now = self.get_clock().now().nanoseconds
+        if self.t0_ns is None:
+            self.t0_ns = self.last_ns = now
+        else:
+            dt = step_seconds(now, self.last_ns)
+            p, v = self.world.plant.p.copy(), self.world.plant.v.copy()
+            applied = self.world.advance(self.u_hold, dt)
+            if self.recorder is not None:
+                self.recorder.add(to_s(self.last_ns - self.t0_ns), self.last_ns, p, v,
+                                  self.measured, applied)
+            self.last_ns = now
+        if self.duration > 0.0 and step_seconds(now, self.t0_ns) >= self.duration:
+            self.get_logger().info(f'duration {self.duration} s reached')
+            self.finish(0)
+            return
+        self.measured = self._publish(now)
+
+    def on_exit(self):
+        """Write the record, if one was asked for."""
+        if self.recorder is not None:
+            self.recorder.save(self.record_path)
+            self.get_logger().info(f'record of {len(self.recorder.rows)} steps written to '
+                                   f'{self.record_path}')
+
+
+def main(args=None):
+    """Entry point of ``plant_simulator``."""
+    main_for(PlantSimulator, NAME)
+
+
+if __name__ == '__main__':
+    main()

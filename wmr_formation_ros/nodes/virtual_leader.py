@@ -1,0 +1,178 @@
+"""
+Virtual leader node: publishes the leader reference ``/leader/reference``.
+
+The trajectory is :func:`wmr_formation_ros.core.leader.build_leader` of the node's
+``leader.*`` (+ ``robot.*``, ``plant.dt``, ``plant.integrator``) parameters.
+
+* Real time: a timer at ``rate`` Hz publishes ``reference(t)`` stamped with the
+  node clock, ``t`` = time since ``~/start`` excluding paused time.  Before the
+  start, while paused and after ``~/reset`` (which rewinds to ``t = 0`` and
+  pauses) the reference holds still: its velocity and acceleration are zero.
+* Lockstep (``lockstep: true``, requires ``use_sim_time: true``): exactly one
+  reference per received ``/clock`` tick, stamped with and evaluated at the
+  clock time, exactly as the offline loop of :mod:`core.simulation`.
+"""
+
+import numpy as np
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock as ClockMsg
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+from ..core.leader import build_leader, LEADERS, Reference
+from ..core.timing import to_s
+from ..ros import qos
+from ..ros.conversions import reference_to_msg, time_to_ns
+from ..ros.parameters import BIG, ParameterSet, shipped_specs, Spec
+from ..ros.runtime import FormationNode, main_for
+
+NAME = 'virtual_leader'
+D, DA, S = Parameter.Type.DOUBLE, Parameter.Type.DOUBLE_ARRAY, Parameter.Type.STRING
+
+# Keys read by core.leader.build_leader for each leader type: (type, default, text).
+LEADER_KEYS = {
+    'open_loop_wmr': {
+        'leader.u_ad': (DA, None, 'V, constant (right, left) voltages of the open-loop WMR'),
+        'leader.initial_pose': (DA, [0.0, 0.0, 0.0], 'initial leader pose (x m, y m, phi rad)'),
+    },
+    'epitrochoid': {
+        'leader.center': (DA, None, 'm, centre (x_g, y_g) of eq. (59)'),
+        'leader.radii': (DA, None, 'm, radii (R_0, R_1) of eq. (59)'),
+        'leader.omega': (D, None, 'rad/s, angular rate omega_0 of eq. (59)'),
+        'leader.harmonic': (D, 4.0, 'harmonic factor of the R_1 term of eq. (59)'),
+    },
+    'line': {
+        'leader.start': (DA, None, 'm, start point (x, y)'),
+        'leader.heading': (D, None, 'rad, direction of travel'),
+        'leader.speed': (D, None, 'm/s, constant speed'),
+    },
+    'figure_eight': {
+        'leader.center': (DA, None, 'm, centre (x, y) of the lemniscate'),
+        'leader.amplitude': (D, None, 'm, half width A of the lemniscate'),
+        'leader.omega': (D, None, 'rad/s, angular rate'),
+    },
+}
+
+
+def leader_specs():
+    """Parameters every leader declares (the type-specific ones come later)."""
+    specs = shipped_specs('robot', 'plant.dt', 'plant.integrator', read_only=True)
+    specs.update({
+        'world_frame': Spec('frame_id of the published reference', read_only=True),
+        'leader.type': Spec(f'trajectory type: {" | ".join(LEADERS)}', type=S, required=True,
+                            read_only=True),
+        'rate': Spec('Hz, publishing rate in real time', type=D, default=50.0,
+                     range=(1e-3, BIG), read_only=True),
+        'autostart': Spec('start moving as soon as the node is up (else call ~/start)',
+                          type=Parameter.Type.BOOL, default=True, read_only=True),
+        'lockstep': Spec('one reference per /clock tick at the clock time (needs use_sim_time)',
+                         type=Parameter.Type.BOOL, default=False, read_only=True),
+    })
+    return specs
+
+
+def type_specs(kind):
+    """Parameters of leader type ``kind``; raises ValueError for an unknown type."""
+    if kind not in LEADER_KEYS:
+        raise ValueError(f"parameter 'leader.type' must be one of {LEADERS}, not {kind!r}")
+    return {name: Spec(text, type=ptype, default=default, required=default is None,
+                       read_only=True)
+            for name, (ptype, default, text) in LEADER_KEYS[kind].items()}
+
+
+def held(ref):
+    """Return the reference standing still where it is (paused leader)."""
+    return Reference(ref.t, ref.p, np.zeros(3), np.zeros(3))
+
+
+class VirtualLeader(FormationNode):
+    """Publishes the virtual leader's reference trajectory."""
+
+    def __init__(self):
+        super().__init__(NAME)
+        self.params = ParameterSet(self, leader_specs())
+        self.params.declare(type_specs(self.params.view['leader.type']))
+        view = self.params.view
+        self.world_frame = view['world_frame']
+        self.lockstep = bool(view['lockstep'])
+        self.leader = build_leader(view)
+        self.pub = self.create_publisher(MultiDOFJointTrajectory, '/leader/reference',
+                                         qos.REFERENCE_PUB)
+        self.offset_ns = 0            # leader time accumulated before the last (re)start
+        self.resume_ns = None         # node time of the last start; None = not running
+        self.last_clock_ns = None
+        for service, callback in (('~/start', self._start), ('~/pause', self._pause),
+                                  ('~/reset', self._reset)):
+            self.create_service(Trigger, service, callback)
+        if self.lockstep:
+            if not self.get_parameter('use_sim_time').value:
+                raise ValueError("parameter 'lockstep' requires use_sim_time:=true")
+            self.create_subscription(ClockMsg, '/clock', self._on_clock, qos.CLOCK_SUB)
+        else:
+            if view['autostart']:
+                self.resume_ns = self._now()
+            self.create_timer(1.0 / view['rate'], self._on_timer)
+        self.get_logger().info(f"leader {view['leader.type']}, lockstep={self.lockstep}, "
+                               f'running={self.resume_ns is not None or self.lockstep}')
+
+    def _now(self):
+        return self.get_clock().now().nanoseconds
+
+    def _leader_time(self, now):
+        if self.resume_ns is None:
+            return self.offset_ns
+        return self.offset_ns + max(0, now - self.resume_ns)
+
+    def _on_timer(self):
+        now = self._now()
+        ref = self.leader.reference(to_s(self._leader_time(now)))
+        if self.resume_ns is None:
+            ref = held(ref)
+        self.pub.publish(reference_to_msg(ref, now, self.world_frame))
+
+    def _on_clock(self, msg):
+        stamp = time_to_ns(msg.clock)
+        if self.last_clock_ns is not None and stamp <= self.last_clock_ns:
+            return
+        self.last_clock_ns = stamp
+        self.pub.publish(reference_to_msg(self.leader.reference(to_s(stamp)), stamp,
+                                          self.world_frame))
+
+    def _service(self, response, ok, message):
+        response.success, response.message = ok, message
+        if ok:
+            self.get_logger().info(message)
+        return response
+
+    def _start(self, _request, response):
+        if self.lockstep:
+            return self._service(response, False, 'lockstep: the leader follows /clock')
+        if self.resume_ns is not None:
+            return self._service(response, True, 'already running')
+        self.resume_ns = self._now()
+        return self._service(response, True, f'started at t={to_s(self.offset_ns):.3f} s')
+
+    def _pause(self, _request, response):
+        if self.lockstep:
+            return self._service(response, False, 'lockstep: the leader follows /clock')
+        if self.resume_ns is None:
+            return self._service(response, True, 'already paused')
+        self.offset_ns = self._leader_time(self._now())
+        self.resume_ns = None
+        return self._service(response, True, f'paused at t={to_s(self.offset_ns):.3f} s')
+
+    def _reset(self, _request, response):
+        if self.lockstep:
+            return self._service(response, False, 'lockstep: the leader follows /clock')
+        self.leader = build_leader(self.params.view)
+        self.offset_ns, self.resume_ns = 0, None
+        return self._service(response, True, 'reset to t=0, paused (call ~/start)')
+
+
+def main(args=None):
+    """Entry point of ``virtual_leader``."""
+    main_for(VirtualLeader, NAME)
+
+
+if __name__ == '__main__':
+    main()

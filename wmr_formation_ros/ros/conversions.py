@@ -1,0 +1,143 @@
+"""
+Conversions between core arrays and the standard messages of the topic contract.
+
+Stamps are integer nanoseconds (:mod:`wmr_formation_ros.core.timing`).  Parsing
+functions raise :class:`ValueError` with a reason for malformed or non-finite
+messages; the caller decides how to reject them.
+"""
+
+import math
+
+from builtin_interfaces.msg import Duration, Time
+from geometry_msgs.msg import PoseStamped, Transform, Twist
+from nav_msgs.msg import Odometry
+import numpy as np
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Float64MultiArray
+from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
+
+from ..core.geometry import quaternion_to_yaw, yaw_to_quaternion
+from ..core.leader import Reference
+from ..core.timing import NS_PER_S, to_s
+
+LEADER_JOINT = 'leader'
+
+
+def ns_to_time(ns):
+    """Integer nanoseconds to ``builtin_interfaces/Time``."""
+    ns = int(ns)
+    return Time(sec=ns // NS_PER_S, nanosec=ns % NS_PER_S)
+
+
+def time_to_ns(stamp):
+    """``builtin_interfaces/Time`` to integer nanoseconds."""
+    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
+
+
+def _set_quaternion(q_msg, yaw):
+    x, y, z, w = (float(c) for c in yaw_to_quaternion(yaw))
+    q_msg.x, q_msg.y, q_msg.z, q_msg.w = x, y, z, w
+
+
+def _yaw(q_msg, what):
+    q = np.array([q_msg.x, q_msg.y, q_msg.z, q_msg.w], dtype=float)
+    if not np.all(np.isfinite(q)):
+        raise ValueError(f'{what}: non-finite orientation')
+    if not 0.5 < float(q @ q) < 2.0:
+        raise ValueError(f'{what}: orientation is not a unit quaternion')
+    return float(quaternion_to_yaw(q))
+
+
+def _finite(values, what):
+    values = np.asarray(values, dtype=float)
+    if not np.all(np.isfinite(values)):
+        raise ValueError(f'{what}: non-finite value {values.tolist()}')
+    return values
+
+
+def reference_to_msg(ref, stamp_ns, frame_id):
+    """Leader :class:`Reference` to a one-point ``MultiDOFJointTrajectory``."""
+    msg = MultiDOFJointTrajectory()
+    msg.header.stamp = ns_to_time(stamp_ns)
+    msg.header.frame_id = frame_id
+    msg.joint_names = [LEADER_JOINT]
+    point = MultiDOFJointTrajectoryPoint()
+    pose = Transform()
+    pose.translation.x, pose.translation.y = float(ref.p[0]), float(ref.p[1])
+    _set_quaternion(pose.rotation, ref.p[2])
+    point.transforms = [pose]
+    for target, values in (('velocities', ref.p_dot), ('accelerations', ref.p_ddot)):
+        twist = Twist()
+        twist.linear.x, twist.linear.y = float(values[0]), float(values[1])
+        twist.angular.z = float(values[2])
+        setattr(point, target, [twist])
+    point.time_from_start = Duration(sec=0, nanosec=0)
+    msg.points = [point]
+    return msg
+
+
+def msg_to_reference(msg):
+    """Parse a leader reference; return ``(stamp_ns, frame_id, Reference)``."""
+    if len(msg.points) != 1:
+        raise ValueError(f'reference: expected exactly one point, got {len(msg.points)}')
+    point = msg.points[0]
+    if len(point.transforms) != 1 or len(point.velocities) != 1 \
+            or len(point.accelerations) != 1:
+        raise ValueError('reference: the point needs one transform, velocity and acceleration')
+    stamp = time_to_ns(msg.header.stamp)
+    tr, vel, acc = point.transforms[0], point.velocities[0], point.accelerations[0]
+    p = _finite([tr.translation.x, tr.translation.y, 0.0], 'reference position')
+    p[2] = _yaw(tr.rotation, 'reference')
+    p_dot = _finite([vel.linear.x, vel.linear.y, vel.angular.z], 'reference velocity')
+    p_ddot = _finite([acc.linear.x, acc.linear.y, acc.angular.z], 'reference acceleration')
+    return stamp, msg.header.frame_id, Reference(to_s(stamp), p, p_dot, p_ddot)
+
+
+def pose_to_msg(pose, stamp_ns, frame_id):
+    """Pose ``(x, y, phi)`` to ``PoseStamped``."""
+    msg = PoseStamped()
+    msg.header.stamp = ns_to_time(stamp_ns)
+    msg.header.frame_id = frame_id
+    msg.pose.position.x, msg.pose.position.y = float(pose[0]), float(pose[1])
+    _set_quaternion(msg.pose.orientation, pose[2])
+    return msg
+
+
+def msg_to_pose(msg):
+    """Parse ``PoseStamped``; return ``(stamp_ns, frame_id, pose (3,))``."""
+    position = msg.pose.position
+    pose = _finite([position.x, position.y, 0.0], 'pose position')
+    if not math.isfinite(position.z):
+        raise ValueError('pose position: non-finite z')
+    pose[2] = _yaw(msg.pose.orientation, 'pose')
+    return time_to_ns(msg.header.stamp), msg.header.frame_id, pose
+
+
+def voltages_to_msg(u):
+    """Wheel voltages ``(u_right, u_left)`` to ``Float64MultiArray``."""
+    return Float64MultiArray(data=[float(u[0]), float(u[1])])
+
+
+def msg_to_voltages(msg):
+    """Parse wheel voltages; raise ``ValueError`` unless exactly two finite values."""
+    if len(msg.data) != 2:
+        raise ValueError(f'wheel_voltages: expected 2 values, got {len(msg.data)}')
+    return _finite(list(msg.data), 'wheel_voltages')
+
+
+def odometry_msg(pose, twist, stamp_ns, frame_id, child_frame_id):
+    """Convert the true pose and body twist ``(v_1, v_2)`` to ``nav_msgs/Odometry``."""
+    msg = Odometry()
+    msg.header.stamp = ns_to_time(stamp_ns)
+    msg.header.frame_id = frame_id
+    msg.child_frame_id = child_frame_id
+    msg.pose.pose.position.x, msg.pose.pose.position.y = float(pose[0]), float(pose[1])
+    _set_quaternion(msg.pose.pose.orientation, pose[2])
+    msg.twist.twist.linear.x = float(twist[0])
+    msg.twist.twist.angular.z = float(twist[1])
+    return msg
+
+
+def clock_msg(ns):
+    """``rosgraph_msgs/Clock`` at ``ns``."""
+    return Clock(clock=ns_to_time(ns))

@@ -1,0 +1,137 @@
+"""
+Team composition of a formation run: which node processes, with which parameters.
+
+One source of truth for ``wmr-formation run`` (:mod:`wmr_formation_ros.bringup`) and
+``launch/formation.launch.py``: :func:`team_specs` turns a configuration (a shipped
+scenario ``1``/``2``/``3``, a scenario name or a scenario parameter file, in the
+``paper`` or ``default`` variant, plus extra parameter files) into an ordered list of
+:class:`ProcessSpec`.  ROS is not imported here.
+
+* simulation (``simulator=True``): ``plant_simulator`` + ``virtual_leader`` + one
+  ``follower_controller`` per robot (namespace ``/<robot>``);
+* hardware (``simulator=False``): leader and followers only, the robots publish
+  ``/<robot>/pose`` and consume ``/<robot>/wheel_voltages``;
+* lockstep (simulation only): the simulator publishes ``/clock`` and steps the
+  plant once per control period after every follower answered; the leader and the
+  followers run with ``use_sim_time:=true`` and ``lockstep:=true``.
+"""
+
+from dataclasses import dataclass, field
+import json
+import sys
+
+from .core.config import scenario_files
+from .core.simulation import Scenario
+
+PACKAGE = 'wmr_formation_ros'
+VISUALIZER = 'formation_visualizer'
+
+
+@dataclass(frozen=True)
+class ProcessSpec:
+    """One node process: executable, node name, namespace, parameter files, overrides."""
+
+    executable: str
+    name: str
+    namespace: str = ''
+    params_files: tuple = ()
+    parameters: tuple = field(default_factory=tuple)   # ((name, value), ...), applied last
+
+    @property
+    def fqn(self):
+        """Fully qualified node name, e.g. ``/follower_1/follower_controller``."""
+        return f'{self.namespace}/{self.name}'
+
+    def ros_args(self):
+        """Arguments after ``--ros-args``: remaps, parameter files, then ``-p`` overrides."""
+        args = ['-r', f'__node:={self.name}']
+        if self.namespace:
+            args += ['-r', f'__ns:={self.namespace}']
+        for path in self.params_files:
+            args += ['--params-file', str(path)]
+        for name, value in self.parameters:
+            args += ['-p', f'{name}:={format_value(value)}']
+        return args
+
+    def command(self, python=None):
+        """Command line that runs this node as a module of the installed package."""
+        return [python or sys.executable, '-m', f'{PACKAGE}.nodes.{self.executable}',
+                '--ros-args', *self.ros_args()]
+
+
+def format_value(value):
+    """Render a parameter value for ``-p name:=value`` (YAML, as rcl parses it)."""
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, (list, tuple)):
+        return '[' + ', '.join(format_value(v) for v in value) + ']'
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, str):
+        return json.dumps(value) if value == '' or ':' in value or ' ' in value else value
+    return str(value)
+
+
+def launch_node_kwargs(spec):
+    """Keyword arguments of ``launch_ros.actions.Node`` for one spec (launch wrapper)."""
+    parameters = [str(p) for p in spec.params_files]
+    if spec.parameters:
+        parameters.append({name: (list(value) if isinstance(value, tuple) else value)
+                           for name, value in spec.parameters})
+    kwargs = {'package': PACKAGE, 'executable': spec.executable, 'name': spec.name,
+              'parameters': parameters, 'output': 'screen'}
+    if spec.namespace:
+        kwargs['namespace'] = spec.namespace
+    return kwargs
+
+
+def parse_bool(text):
+    """Parse a launch-argument style boolean (``true``/``false``, ``1``/``0``)."""
+    value = str(text).strip().lower()
+    if value in ('true', '1', 'yes', 'on'):
+        return True
+    if value in ('false', '0', 'no', 'off'):
+        return False
+    raise ValueError(f'expected true or false, not {text!r}')
+
+
+def load(config, variant='default', extra=()):
+    """Return the parameter files and the :class:`Scenario` of a configuration."""
+    files = [str(f) for f in scenario_files(config, variant, extra)]
+    return files, Scenario(files)
+
+
+def team_specs(config, variant='default', simulator=True, lockstep=False, duration=None,
+               record_path=None, extra=(), visualizer=False):
+    """
+    Return the ordered :class:`ProcessSpec` list of a team.
+
+    ``duration`` (s) ends a simulated run (default: the scenario's ``T_f``);
+    ``record_path`` is the simulator's ``.npz`` record.  Raises ``ValueError`` for
+    lockstep without the simulator (only the simulator can drive ``/clock``).
+    """
+    if lockstep and not simulator:
+        raise ValueError('lockstep needs the plant simulator (it publishes /clock)')
+    files, scenario = load(config, variant, extra)
+    files = tuple(files)
+    sim_time = (('use_sim_time', True),) if lockstep else ()
+    stepped = (sim_time + (('lockstep', True),)) if lockstep else ()
+    specs = []
+    if simulator:
+        params = [('mode', 'lockstep' if lockstep else 'realtime'),
+                  ('duration', float(scenario.duration if duration is None else duration))]
+        if record_path:
+            params.append(('record_path', str(record_path)))
+        specs.append(ProcessSpec('plant_simulator', 'plant_simulator', '', files,
+                                 tuple(params)))
+    specs.append(ProcessSpec('virtual_leader', 'virtual_leader', '', files, stepped))
+    for robot in scenario.robots:
+        specs.append(ProcessSpec('follower_controller', 'follower_controller', f'/{robot}',
+                                 files, stepped))
+    if visualizer:
+        rho, theta = scenario.formation()
+        specs.append(ProcessSpec(VISUALIZER, VISUALIZER, '', files, sim_time + (
+            ('formation_rho', tuple(float(r) for r in rho)),
+            ('formation_theta', tuple(float(t) for t in theta)),
+            ('source', 'ground_truth' if simulator else 'pose'))))
+    return specs
