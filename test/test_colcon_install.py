@@ -5,6 +5,7 @@ from pathlib import Path
 import shutil
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -84,7 +85,56 @@ def test_colcon_install_layout(colcon_install):
         assert (share / 'config' / src.name).is_file(), src.name
 
 
-# PLACEHOLDER(run-installed-node): once the nodes exist, start one installed
-# executable (e.g. lib/wmr_formation_ros/plant_simulator) with the
-# ``ros_env`` fixture from conftest.py, wait for its first message and
-# shut it down (this is what ``ros2 run wmr_formation_ros <exe>`` would do).
+@pytest.mark.slow
+@pytest.mark.timeout(BUILD_TIMEOUT + 120)
+def test_installed_node_runs_like_ros2_run(colcon_install):
+    """
+    Start ``lib/wmr_formation_ros/plant_simulator`` from the colcon install.
+
+    The executable is resolved through the ament index exactly as
+    ``ros2 run wmr_formation_ros plant_simulator`` does, started with the
+    installed parameter files, and must publish poses on DDS and exit cleanly
+    after its ``duration``.
+    """
+    from geometry_msgs.msg import PoseStamped
+    import rclpy
+    from rclpy.qos import qos_profile_sensor_data
+
+    prefix = _resolve_prefix(colcon_install)
+    exe = prefix / 'lib' / PACKAGE / 'plant_simulator'
+    share = prefix / 'share' / PACKAGE / 'config'
+    site = next((prefix / 'lib').glob('python3*/site-packages'))
+    env = dict(os.environ)
+    env['AMENT_PREFIX_PATH'] = os.pathsep.join([str(prefix), sys.prefix])
+    env['PYTHONPATH'] = os.pathsep.join([str(site), env.get('PYTHONPATH', '')])
+    cmd = [str(exe), '--ros-args']
+    for name in ('paper', 'corrections', 'scenario_1'):
+        cmd += ['--params-file', str(share / f'{name}.yaml')]
+    cmd += ['-p', 'duration:=8.0']  # leaves time for discovery on a loaded machine
+    rclpy.init()
+    node = rclpy.create_node('installed_node_probe')
+    received = []
+    node.create_subscription(PoseStamped, '/follower_1/pose', received.append,
+                             qos_profile_sensor_data)
+    # cwd outside the source tree, so that the installed copy is what Python imports
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            cwd=str(colcon_install), text=True)
+    try:
+        deadline = time.monotonic() + 60.0
+        while proc.poll() is None and time.monotonic() < deadline:
+            rclpy.spin_once(node, timeout_sec=0.1)
+        output = proc.communicate(timeout=30)[0] if proc.poll() is not None else ''
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        node.destroy_node()
+        rclpy.shutdown()
+    assert proc.returncode == 0, output
+    assert 'reached' in output, output
+    code = 'import wmr_formation_ros as m; print(m.__file__)'
+    where = subprocess.run([sys.executable, '-c', code], env=env, stdout=subprocess.PIPE,
+                           cwd=str(colcon_install), text=True, timeout=60, check=True)
+    assert where.stdout.strip().startswith(str(site)), where.stdout  # the installed copy ran
+    assert received, 'no pose received from the installed plant_simulator'
+    assert received[-1].header.frame_id == 'world'

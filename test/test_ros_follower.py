@@ -6,9 +6,9 @@ import sys
 
 from geometry_msgs.msg import PoseStamped
 import numpy as np
+import pytest
 from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
 from rcl_interfaces.srv import GetParameters, SetParameters
-import pytest
 from ros_test_utils import output_of, params_files, ProbeNode, ROOT, start_node, stop_nodes
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory

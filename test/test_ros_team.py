@@ -1,12 +1,12 @@
 """A real-time team of four followers: ROS graph contract and convergence."""
 
+from conftest import make_ros_env
 import numpy as np
 import pytest
 from rclpy.qos import ReliabilityPolicy
-from ros_test_utils import params_files, start_node, stop_nodes, ProbeNode
+from ros_test_utils import params_files, ProbeNode, start_node, stop_nodes
 from std_srvs.srv import Trigger
 
-from conftest import make_ros_env
 from wmr_formation_ros.core.simulation import Scenario
 from wmr_formation_ros.ros.record import load_series
 

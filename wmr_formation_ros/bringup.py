@@ -123,7 +123,7 @@ class Monitor:
     def __init__(self, domain_id, robots, rho, theta, simulator, lockstep, bag=None):
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
-        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from rclpy.qos import QoSProfile
         from rclpy.serialization import deserialize_message
         from rclpy.signals import SignalHandlerOptions
         from .ros import qos
@@ -152,24 +152,31 @@ class Monitor:
                 topics[topic] = (msgtype, offered[topic.rsplit('/', 1)[1]], 'controller_state'
                                  in topic)
         topics[REFERENCE] = (TYPES[REFERENCE], offered[REFERENCE], False)
-        if lockstep:
-            topics[CLOCK] = (TYPES[CLOCK], offered[CLOCK], False)
+        topics[CLOCK] = (TYPES[CLOCK], offered[CLOCK], False)
         topics[DIAGNOSTICS] = (TYPES[DIAGNOSTICS], offered[DIAGNOSTICS], True)
-        for topic, (msgtype, profile, lazy) in topics.items():
-            sub_qos = QoSProfile(depth=1000, reliability=profile.reliability,
-                                 durability=(DurabilityPolicy.TRANSIENT_LOCAL
-                                             if profile.durability
-                                             == DurabilityPolicy.TRANSIENT_LOCAL
-                                             else DurabilityPolicy.VOLATILE))
-            if profile.reliability == ReliabilityPolicy.BEST_EFFORT:
-                sub_qos.reliability = ReliabilityPolicy.BEST_EFFORT
-            if bag is not None and not lazy:
-                bag.add(topic, msgtype, _qos_dict(profile))
-            self.node.create_subscription(
-                message_class(msgtype), topic,
-                lambda data, t=topic, m=msgtype, p=profile, z=lazy: self._on_raw(t, m, p, z,
-                                                                               data),
-                sub_qos, raw=True)
+        self.topics = topics
+        self.subscriptions = {}
+        for topic in topics:
+            self.subscribe(topic)
+
+    def subscribe(self, topic):
+        """Subscribe (raw: serialized CDR) to one of the recorded topics."""
+        from rclpy.qos import DurabilityPolicy, QoSProfile
+        msgtype, profile, lazy = self.topics[topic]
+        latched = profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+        # deep reader history: a busy recorder must not overwrite unread samples
+        sub_qos = QoSProfile(depth=1000, reliability=profile.reliability,
+                             durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
+                                         else DurabilityPolicy.VOLATILE))
+        if self.bag is not None and not lazy:
+            self.bag.add(topic, msgtype, _qos_dict(profile))
+        self.subscriptions[topic] = self.node.create_subscription(
+            message_class(msgtype), topic,
+            lambda data: self._on_raw(topic, msgtype, profile, lazy, data), sub_qos, raw=True)
+
+    def matched(self, topics):
+        """Return whether every subscription of ``topics`` matched a publisher."""
+        return all(self.subscriptions[t].get_publisher_count() > 0 for t in topics)
 
     def _on_raw(self, topic, msgtype, profile, lazy, data):
         if self.bag is not None:
@@ -222,6 +229,20 @@ class Monitor:
         self.executor.shutdown()
         self.node.destroy_node()
         self.rclpy.try_shutdown(context=self.context)
+
+
+def _wait_for(monitor, children, topics, stop, timeout=60.0):
+    """Spin until ``topics`` have publishers; RuntimeError if a child dies or timeout."""
+    deadline = time.monotonic() + timeout
+    while not monitor.matched(topics) and not stop['count']:
+        dead = [c for c in children if c.proc.poll() is not None]
+        if dead:
+            raise RuntimeError(f'{dead[0].spec.fqn} exited with {dead[0].proc.returncode}:\n'
+                               f'{dead[0].tail()}')
+        if time.monotonic() > deadline:
+            missing = [t for t in topics if not monitor.matched([t])]
+            raise RuntimeError(f'no publisher on {missing} after {timeout} s')
+        monitor.spin(0.05)
 
 
 def stop_children(children, monitor=None, timeout=STOP_TIMEOUT):
@@ -305,12 +326,17 @@ def run(config, variant='default', duration=None, lockstep=True, simulator=True,
     start = time.perf_counter()
     try:
         monitor = Monitor(domain_id, robots, rho, theta, simulator, lockstep, bag)
-        # the simulator last: the followers and this recorder are up when it starts
-        ordered = [s for s in specs if s.executable != 'plant_simulator'] + \
-            [s for s in specs if s.executable == 'plant_simulator']
-        children = []
-        for spec in ordered:
-            children.append(Child(spec, env, log_dir))
+        # Start order closes the recorder's start-up races: the followers come last,
+        # once this node matched the simulator's and the leader's publishers; the
+        # (lockstep) simulator cannot step before the followers are up.
+        last = [s for s in specs if s.executable == 'follower_controller']
+        first = [s for s in specs if s not in last]
+        children = [Child(spec, env, log_dir) for spec in first]
+        _wait_for(monitor, children, [t for t in monitor.subscriptions if t == REFERENCE or (
+            t.endswith(('/pose', '/ground_truth')) and simulator)], stop)
+        children += [Child(spec, env, log_dir) for spec in last]
+        _wait_for(monitor, children, [t for t in monitor.subscriptions
+                                      if t.endswith('/wheel_voltages')], stop)
         sim = next((c for c in children if c.spec.executable == 'plant_simulator'), None)
         if progress:
             from tqdm import tqdm

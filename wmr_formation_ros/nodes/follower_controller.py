@@ -43,13 +43,13 @@ def follower_specs():
         'frame_id required on poses and references (REP 105 world frame)', read_only=True)
     specs.update({
         'formation.rho': Spec('m, formation distance rho of this follower (> 0)',
-                              type=Parameter.Type.DOUBLE, required=True,
-                              range=(0.0, BIG)),
+                              ptype=Parameter.Type.DOUBLE, required=True,
+                              bounds=(0.0, BIG)),
         'formation.theta': Spec('rad, formation angle theta of this follower (|theta| < pi/2)',
-                                type=Parameter.Type.DOUBLE, required=True,
-                                range=(-np.pi / 2, np.pi / 2)),
+                                ptype=Parameter.Type.DOUBLE, required=True,
+                                bounds=(-np.pi / 2, np.pi / 2)),
         'lockstep': Spec('wait for a reference at least as new as each pose (simulation)',
-                         type=Parameter.Type.BOOL, default=False, read_only=True),
+                         ptype=Parameter.Type.BOOL, default=False, read_only=True),
     })
     return specs
 

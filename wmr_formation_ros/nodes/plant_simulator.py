@@ -20,11 +20,11 @@ newest ``<robot>/wheel_voltages`` (zero-order hold; zeros until the first).
 at the end or on SIGINT/SIGTERM.
 """
 
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
 import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.parameter import Parameter
-from geometry_msgs.msg import PoseStamped
-from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
@@ -51,18 +51,18 @@ def simulator_specs():
     specs.update({
         'world_frame': Spec('frame_id of the published poses', read_only=True),
         'robots': Spec('names of the simulated robots (topic prefixes)',
-                       type=Parameter.Type.STRING_ARRAY, required=True, read_only=True),
+                       ptype=Parameter.Type.STRING_ARRAY, required=True, read_only=True),
         'mode': Spec('realtime (wall clock) | lockstep (publishes /clock, waits for voltages)',
-                     type=S, default='realtime', read_only=True,
+                     ptype=S, default='realtime', read_only=True,
                      constraints='one of: realtime, lockstep'),
-        'rate': Spec('Hz, integration and publishing rate in realtime mode', type=D,
-                     default=50.0, range=(1e-3, BIG), read_only=True),
+        'rate': Spec('Hz, integration and publishing rate in realtime mode', ptype=D,
+                     default=50.0, bounds=(1e-3, BIG), read_only=True),
         'duration': Spec('s of simulated time after which the node exits; 0 = forever',
-                         type=D, default=0.0, range=(0.0, BIG), read_only=True),
+                         ptype=D, default=0.0, bounds=(0.0, BIG), read_only=True),
         'record_path': Spec('.npz file written at the end of the run; empty = no record',
-                            type=S, default='', read_only=True),
+                            ptype=S, default='', read_only=True),
         'lockstep_timeout': Spec('s of wall time to wait for the voltages of a step',
-                                 type=D, default=5.0, range=(0.0, BIG)),
+                                 ptype=D, default=5.0, bounds=(0.0, BIG)),
     })
     return specs
 
@@ -81,7 +81,7 @@ class PlantSimulator(FormationNode):
             raise ValueError("parameter 'robots' must be a non-empty list of unique names")
         self.params.declare({
             f'initial_poses.{r}': Spec(f'initial pose [x m, y m, phi rad] of {r}',
-                                       type=Parameter.Type.DOUBLE_ARRAY, required=True,
+                                       ptype=Parameter.Type.DOUBLE_ARRAY, required=True,
                                        read_only=True)
             for r in self.robots})
         poses = []

@@ -59,14 +59,14 @@ def leader_specs():
     specs = shipped_specs('robot', 'plant.dt', 'plant.integrator', read_only=True)
     specs.update({
         'world_frame': Spec('frame_id of the published reference', read_only=True),
-        'leader.type': Spec(f'trajectory type: {" | ".join(LEADERS)}', type=S, required=True,
+        'leader.type': Spec(f'trajectory type: {" | ".join(LEADERS)}', ptype=S, required=True,
                             read_only=True),
-        'rate': Spec('Hz, publishing rate in real time', type=D, default=50.0,
-                     range=(1e-3, BIG), read_only=True),
+        'rate': Spec('Hz, publishing rate in real time', ptype=D, default=50.0,
+                     bounds=(1e-3, BIG), read_only=True),
         'autostart': Spec('start moving as soon as the node is up (else call ~/start)',
-                          type=Parameter.Type.BOOL, default=True, read_only=True),
+                          ptype=Parameter.Type.BOOL, default=True, read_only=True),
         'lockstep': Spec('one reference per /clock tick at the clock time (needs use_sim_time)',
-                         type=Parameter.Type.BOOL, default=False, read_only=True),
+                         ptype=Parameter.Type.BOOL, default=False, read_only=True),
     })
     return specs
 
@@ -75,7 +75,7 @@ def type_specs(kind):
     """Parameters of leader type ``kind``; raises ValueError for an unknown type."""
     if kind not in LEADER_KEYS:
         raise ValueError(f"parameter 'leader.type' must be one of {LEADERS}, not {kind!r}")
-    return {name: Spec(text, type=ptype, default=default, required=default is None,
+    return {name: Spec(text, ptype=ptype, default=default, required=default is None,
                        read_only=True)
             for name, (ptype, default, text) in LEADER_KEYS[kind].items()}
 

@@ -31,15 +31,15 @@ class Spec:
     """
     How one parameter is declared.
 
-    ``type`` is inferred from the shipped default when ``None``; ``range`` is a
+    ``ptype`` is inferred from the shipped default when ``None``; ``bounds`` is a
     ``(low, high)`` pair for numeric scalars; ``default`` overrides the shipped
     value (only for node-specific keys that the shipped files do not hold);
     ``required`` declares the parameter without default.
     """
 
     description: str
-    type: object = None
-    range: tuple = None
+    ptype: object = None
+    bounds: tuple = None
     read_only: bool = False
     default: object = None
     required: bool = False
@@ -124,7 +124,7 @@ def shipped_specs(*prefixes, read_only=False):
         rng = None
         if isinstance(value, float):
             rng = SIGNS if key.endswith('nn_sign') else POSITIVE
-        specs[key] = Spec(DESCRIPTIONS[key], range=rng, read_only=read_only)
+        specs[key] = Spec(DESCRIPTIONS[key], bounds=rng, read_only=read_only)
     return specs
 
 
@@ -160,12 +160,12 @@ def descriptor(name, spec, ptype):
     desc = ParameterDescriptor(name=name, type=ptype.value, description=spec.description,
                                read_only=spec.read_only,
                                additional_constraints=spec.constraints)
-    if spec.range is not None and ptype == T.DOUBLE:
+    if spec.bounds is not None and ptype == T.DOUBLE:
         desc.floating_point_range = [FloatingPointRange(
-            from_value=float(spec.range[0]), to_value=float(spec.range[1]), step=0.0)]
-    elif spec.range is not None and ptype == T.INTEGER:
-        desc.integer_range = [IntegerRange(from_value=int(spec.range[0]),
-                                           to_value=int(spec.range[1]), step=0)]
+            from_value=float(spec.bounds[0]), to_value=float(spec.bounds[1]), step=0.0)]
+    elif spec.bounds is not None and ptype == T.INTEGER:
+        desc.integer_range = [IntegerRange(from_value=int(spec.bounds[0]),
+                                           to_value=int(spec.bounds[1]), step=0)]
     return desc
 
 
@@ -188,7 +188,7 @@ class ParameterSet:
         for name, spec in specs.items():
             default = spec.default if spec.default is not None \
                 else shipped_defaults().get(name)
-            ptype = spec.type if spec.type is not None else _infer_type(default)
+            ptype = spec.ptype if spec.ptype is not None else _infer_type(default)
             desc = descriptor(name, spec, ptype)
             if spec.required or default is None:
                 self.node.declare_parameter(name, ptype, desc)

@@ -85,10 +85,10 @@ def load_series(path, rho, theta):
     pose, v = record['pose'], record['v']
     leader, leader_dot, leader_ddot = leader_at(record, record['stamp_ns'])
     z = output(pose, rho, theta)
-    series = dict(t=record['t'], pose=pose, pose_measured=record['pose_measured'], v=v,
-                  u=record['u'], leader=leader, leader_dot=leader_dot,
-                  leader_ddot=leader_ddot, z=z, e=z - leader[:, None, :2],
-                  z_dot=np.einsum('knij,knj->kni', jacobian(pose, rho, theta), v))
+    series = {'t': record['t'], 'pose': pose, 'pose_measured': record['pose_measured'],
+              'v': v, 'u': record['u'], 'leader': leader, 'leader_dot': leader_dot,
+              'leader_ddot': leader_ddot, 'z': z, 'e': z - leader[:, None, :2],
+              'z_dot': np.einsum('knij,knj->kni', jacobian(pose, rho, theta), v)}
     for key in UNKNOWN:
         series[key] = np.full(record['u'].shape, np.nan)
     series['robots'] = [str(r) for r in record['robots']]
