@@ -39,6 +39,8 @@ setup(
             'follower_controller = '
             'wmr_formation_ros.nodes.follower_controller:main',
             'plant_simulator = wmr_formation_ros.nodes.plant_simulator:main',
+            'formation_visualizer = '
+            'wmr_formation_ros.nodes.formation_visualizer:main',
         ],
     },
 )

@@ -12,6 +12,9 @@
     world_frame: world
     control_period: 0.02        # s, controller sampling time ("Euler ... 20 ms")
     voltage_limit: 24.0         # V, per-wheel actuator saturation |u_a| <= 24 V
+    # The printed Omega violates condition (55) (docs/paper_notes.md, item 2): the followers
+    # refuse such gains unless this is true; they then only warn.
+    allow_condition_55_violation: true
     robot:                      # physical parameters, Table I / Section 4.1
       b: 0.4                    # m, half the distance between the driving wheels (2b = track)
       d: 0.1                    # m, centre of mass P_c to axle midpoint P_0

@@ -27,6 +27,9 @@ NODE = f'/{ROBOT}/follower_controller'
 T0_NS = 1_000_000_000
 STEP_NS = 20_000_000
 REF_LEAD_NS = 5_000_000   # references are 5 ms older than poses: the node extrapolates
+# These tests compare every answer with the core; pauses of the scripted inputs (service
+# calls) must not trip the watchdog (tested in test_safety_follower.py).
+NO_WATCHDOG = ['-p', 'pose_timeout:=60.0', '-p', 'reference_timeout:=60.0']
 
 
 class Harness:
@@ -109,7 +112,8 @@ def _run_steps(harness, n):
 @pytest.mark.ros
 @pytest.mark.timeout(90)
 def test_follower_matches_core_and_rejects_bad_input(ros_env, tmp_path):
-    proc = start_node('follower_controller', ['-r', f'__ns:=/{ROBOT}', *params_files(1)],
+    proc = start_node('follower_controller', ['-r', f'__ns:=/{ROBOT}', *params_files(1),
+                                             *NO_WATCHDOG],
                       ros_env, tmp_path)
     try:
         with ProbeNode(ros_env) as probe:
@@ -148,7 +152,8 @@ def _param(name, value):
 @pytest.mark.ros
 @pytest.mark.timeout(90)
 def test_runtime_parameters(ros_env, tmp_path):
-    proc = start_node('follower_controller', ['-r', f'__ns:=/{ROBOT}', *params_files(1)],
+    proc = start_node('follower_controller', ['-r', f'__ns:=/{ROBOT}', *params_files(1),
+                                             *NO_WATCHDOG],
                       ros_env, tmp_path)
     try:
         with ProbeNode(ros_env) as probe:

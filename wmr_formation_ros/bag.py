@@ -4,8 +4,10 @@ rosbag2 (MCAP) recordings of a formation run, written and read with ``rosbags``.
 No ROS installation is needed.  A bag written by ``wmr-formation run --record`` holds
 the contract topics as serialized CDR with the receive time as the bag timestamp, and
 in ``metadata.yaml`` ``custom_data[TEAM_KEY]`` a JSON document describing the team
-(:func:`team_info`): robots, formation vectors, mode, the parameter files' paths
-*and contents*.  :func:`read_series` turns a bag back into the series dict of
+(:func:`team_info`): robots, formation vectors, mode and the parameter files' paths;
+the files' *contents* are in one ``/formation/config`` message (``std_msgs/String``,
+JSON ``{"team": ..., "files": {path: text}}``, offered transient local) written at
+the start of the bag.  :func:`read_series` turns a bag back into the series dict of
 :func:`wmr_formation_ros.core.simulation.simulate`, so the offline and the ROS runs
 share one metrics (:func:`core.metrics.compute_metrics`) and one plotting
 (:func:`plotting.plot_run`) code path.
@@ -22,6 +24,7 @@ vectors.  What the bag does not hold is NaN.
 
 import json
 from pathlib import Path
+import time
 
 import numpy as np
 import yaml
@@ -35,6 +38,7 @@ REFERENCE = '/leader/reference'
 CLOCK = '/clock'
 DIAGNOSTICS = '/diagnostics'
 MARKERS = '/formation/markers'
+CONFIG = '/formation/config'
 TYPES = {
     'pose': 'geometry_msgs/msg/PoseStamped',
     'ground_truth': 'nav_msgs/msg/Odometry',
@@ -57,14 +61,8 @@ def robot_topics(robot, simulator=True):
 
 def team_info(config, variant, files, robots, rho, theta, mode, simulator, duration):
     """JSON-able description of a team, stored in the bag's ``custom_data``."""
-    contents = {}
-    for path in files:
-        try:
-            contents[str(path)] = Path(path).read_text()
-        except OSError:
-            contents[str(path)] = None
     return {'config': str(config), 'variant': variant, 'files': [str(f) for f in files],
-            'file_contents': contents, 'robots': list(robots),
+            'robots': list(robots),
             'rho': [float(r) for r in rho], 'theta': [float(t) for t in theta],
             'mode': mode, 'simulator': bool(simulator), 'duration': duration}
 
@@ -81,6 +79,17 @@ class BagWriter:
         self.writer.open()
         self.connections = {}
         self.counts = {}
+        # the parameter files themselves, as one latched message at the start
+        contents = {}
+        for name in info['files']:
+            try:
+                contents[name] = Path(name).read_text()
+            except OSError:
+                contents[name] = None
+        String = self.typestore.types['std_msgs/msg/String']
+        self.add(CONFIG, 'std_msgs/msg/String', {'transient_local': True, 'depth': 1})
+        self.write(CONFIG, time.time_ns(), self.typestore.serialize_cdr(
+            String(data=json.dumps({'team': info, 'files': contents})), 'std_msgs/msg/String'))
 
     def add(self, topic, msgtype, qos=None):
         """Add a topic; ``qos`` is a dict (see :func:`rosbags_qos`) of the offered QoS."""

@@ -38,7 +38,7 @@ from .bag import read_series, team_info
 from .core.formation import output
 from .core.metrics import compute_metrics
 from .results import format_summary, save_run
-from .team import load, team_specs
+from .team import load, team_specs, VISUALIZER
 
 DOMAIN_RANGE = (1, 101)
 STOP_TIMEOUT = 8.0     # s between SIGINT and SIGTERM, and between SIGTERM and SIGKILL
@@ -157,7 +157,8 @@ class Monitor:
         self.topics = topics
         self.subscriptions = {}
         for topic in topics:
-            self.subscribe(topic)
+            if topic != CLOCK:
+                self.subscribe(topic)
 
     def subscribe(self, topic):
         """Subscribe (raw: serialized CDR) to one of the recorded topics."""
@@ -189,8 +190,8 @@ class Monitor:
         """Process callbacks for about ``seconds``."""
         deadline = time.monotonic() + seconds
         while True:
-            self.executor.spin_once(timeout_sec=max(0.0, min(0.05, deadline
-                                                              - time.monotonic())))
+            left = deadline - time.monotonic()
+            self.executor.spin_once(timeout_sec=max(0.0, min(0.05, left)))
             if time.monotonic() >= deadline:
                 return
 
@@ -326,17 +327,21 @@ def run(config, variant='default', duration=None, lockstep=True, simulator=True,
     start = time.perf_counter()
     try:
         monitor = Monitor(domain_id, robots, rho, theta, simulator, lockstep, bag)
-        # Start order closes the recorder's start-up races: the followers come last,
-        # once this node matched the simulator's and the leader's publishers; the
-        # (lockstep) simulator cannot step before the followers are up.
-        last = [s for s in specs if s.executable == 'follower_controller']
+        # Start order closes the recorder's start-up races.  The lockstep simulator
+        # steps only once a /clock listener exists, and the only one is the leader
+        # (the followers do not use sim time): the simulator and the followers start
+        # first, the leader (whose first reference is latched) once this node matched
+        # all their publishers; /clock is subscribed here after that.
+        last = [s for s in specs if s.executable in ('virtual_leader', VISUALIZER)]
         first = [s for s in specs if s not in last]
         children = [Child(spec, env, log_dir) for spec in first]
-        _wait_for(monitor, children, [t for t in monitor.subscriptions if t == REFERENCE or (
-            t.endswith(('/pose', '/ground_truth')) and simulator)], stop)
+        _wait_for(monitor, children, [t for t in monitor.subscriptions if t.endswith(
+            ('/wheel_voltages', '/ground_truth') if simulator else ('/wheel_voltages',))],
+            stop)
         children += [Child(spec, env, log_dir) for spec in last]
-        _wait_for(monitor, children, [t for t in monitor.subscriptions
-                                      if t.endswith('/wheel_voltages')], stop)
+        _wait_for(monitor, children, [REFERENCE], stop)
+        if lockstep:
+            monitor.subscribe(CLOCK)
         sim = next((c for c in children if c.spec.executable == 'plant_simulator'), None)
         if progress:
             from tqdm import tqdm

@@ -80,7 +80,7 @@ def unpack_state(data):
     data = np.asarray(data, dtype=float)
     if data.shape != (SIZE,):
         raise ValueError(f'controller_state: expected {SIZE} values, got {data.size}')
-    return {name: float(data[i]) for i, name in INDEX.items()}
+    return {name: float(data[i]) for name, i in INDEX.items()}
 
 
 def level_of(state):

@@ -13,7 +13,9 @@ scenario ``1``/``2``/``3``, a scenario name or a scenario parameter file, in the
   ``/<robot>/pose`` and consume ``/<robot>/wheel_voltages``;
 * lockstep (simulation only): the simulator publishes ``/clock`` and steps the
   plant once per control period after every follower answered; the leader and the
-  followers run with ``use_sim_time:=true`` and ``lockstep:=true``.
+  followers run with ``lockstep:=true`` and the leader also with ``use_sim_time:=true``
+  (the followers use the pose stamps, not their clock, so the leader is the
+  simulator's only ``/clock`` listener and starting it last starts the run).
 """
 
 from dataclasses import dataclass, field
@@ -114,8 +116,9 @@ def team_specs(config, variant='default', simulator=True, lockstep=False, durati
         raise ValueError('lockstep needs the plant simulator (it publishes /clock)')
     files, scenario = load(config, variant, extra)
     files = tuple(files)
-    sim_time = (('use_sim_time', True),) if lockstep else ()
-    stepped = (sim_time + (('lockstep', True),)) if lockstep else ()
+    # only the leader runs on sim time (it needs /clock); the followers work on the pose
+    # stamps, so in lockstep the leader is the simulator's only /clock listener
+    stepped = (('lockstep', True),) if lockstep else ()
     specs = []
     if simulator:
         params = [('mode', 'lockstep' if lockstep else 'realtime'),
@@ -124,13 +127,14 @@ def team_specs(config, variant='default', simulator=True, lockstep=False, durati
             params.append(('record_path', str(record_path)))
         specs.append(ProcessSpec('plant_simulator', 'plant_simulator', '', files,
                                  tuple(params)))
-    specs.append(ProcessSpec('virtual_leader', 'virtual_leader', '', files, stepped))
+    specs.append(ProcessSpec('virtual_leader', 'virtual_leader', '', files,
+                             (('use_sim_time', True),) + stepped if lockstep else ()))
     for robot in scenario.robots:
         specs.append(ProcessSpec('follower_controller', 'follower_controller', f'/{robot}',
                                  files, stepped))
     if visualizer:
         rho, theta = scenario.formation()
-        specs.append(ProcessSpec(VISUALIZER, VISUALIZER, '', files, sim_time + (
+        specs.append(ProcessSpec(VISUALIZER, VISUALIZER, '', files, (
             ('formation_rho', tuple(float(r) for r in rho)),
             ('formation_theta', tuple(float(t) for t in theta)),
             ('source', 'ground_truth' if simulator else 'pose'))))

@@ -5,7 +5,11 @@ Runs :class:`wmr_formation_ros.core.simulation.World` (plant + seeded sensor) fo
 the robots named in ``robots``; initial poses come from ``initial_poses.<robot>``.
 Per robot it publishes ``<robot>/pose`` (PoseStamped, measured, sensor-data QoS)
 and ``<robot>/ground_truth`` (Odometry, true pose and body twist) and holds the
-newest ``<robot>/wheel_voltages`` (zero-order hold; zeros until the first).
+newest ``<robot>/wheel_voltages`` (zero-order hold; zeros until the first),
+clamped to ``voltage_limit``.  A command of the wrong length or with non-finite
+values is rejected (warning once per burst) and the robot brakes (zero voltage);
+in realtime mode a robot whose commands stop for ``command_timeout`` s brakes
+too, as a motor driver's watchdog must (docs/hardware.md).
 
 * ``mode: realtime``: a wall-clock timer at ``rate`` Hz integrates the plant over
   the elapsed time and publishes.
@@ -37,6 +41,7 @@ from ..ros.conversions import (clock_msg, msg_to_reference, msg_to_voltages, odo
 from ..ros.parameters import BIG, ParameterSet, shipped_specs, Spec
 from ..ros.record import Recorder
 from ..ros.runtime import FormationNode, main_for
+from ..ros.validation import BurstLog, clamp_voltages, COMMAND_TIMEOUT
 
 NAME = 'plant_simulator'
 MODES = ('realtime', 'lockstep')
@@ -63,6 +68,9 @@ def simulator_specs():
                             ptype=S, default='', read_only=True),
         'lockstep_timeout': Spec('s of wall time to wait for the voltages of a step',
                                  ptype=D, default=5.0, bounds=(0.0, BIG)),
+        'command_timeout': Spec('s without a voltage command after which a robot brakes '
+                                '(realtime mode; > 0)', ptype=D, default=COMMAND_TIMEOUT,
+                                bounds=(0.0, BIG), read_only=True),
     })
     return specs
 
@@ -90,7 +98,12 @@ class PlantSimulator(FormationNode):
             if pose.shape != (3,) or not np.all(np.isfinite(pose)):
                 raise ValueError(f"parameter 'initial_poses.{r}' must be 3 finite numbers")
             poses.append(pose)
+        if not view['command_timeout'] > 0.0:
+            raise ValueError("parameter 'command_timeout' must be positive, "
+                             f"got {view['command_timeout']}")
         self.world = World(view, np.array(poses))
+        self.limit = float(view['voltage_limit'])
+        self.command_timeout_ns = to_ns(view['command_timeout'])
         self.frame = view['world_frame']
         self.mode = view['mode']
         self.period_ns = to_ns(view['control_period'])
@@ -99,6 +112,9 @@ class PlantSimulator(FormationNode):
         self.recorder = Recorder(self.robots, self.mode) if self.record_path else None
         n = len(self.robots)
         self.u_hold = np.zeros((n, 2))
+        self.last_command_ns = [None] * n     # node clock of each robot's last valid command
+        self.logs = [BurstLog(1.0) for _ in range(n)]
+        self.braking = [False] * n
         self.pose_pubs = [self.create_publisher(PoseStamped, f'{r}/pose', qos.POSE)
                           for r in self.robots]
         self.truth_pubs = [self.create_publisher(Odometry, f'{r}/ground_truth',
@@ -128,10 +144,13 @@ class PlantSimulator(FormationNode):
     # -- inputs -------------------------------------------------------------
     def _on_voltages(self, i, msg):
         try:
-            self.u_hold[i] = msg_to_voltages(msg)
+            self.u_hold[i] = clamp_voltages(msg_to_voltages(msg), self.limit)
+            self.last_command_ns[i] = self.get_clock().now().nanoseconds
+            self.braking[i] = False
+            self.logs[i].accept()
         except ValueError as exc:
-            self.get_logger().warning(f'{self.robots[i]}: {exc}; holding zero voltages',
-                                      throttle_duration_sec=1.0)
+            if self.logs[i].reject(self.steady.now().nanoseconds):
+                self.get_logger().warning(f'{self.robots[i]}: {exc}; braking (zero voltages)')
             self.u_hold[i] = 0.0
         if self.mode == 'lockstep' and i in self.awaiting:
             self.awaiting.discard(i)
@@ -210,8 +229,20 @@ class PlantSimulator(FormationNode):
         self._publish_step()
 
     # -- real time ----------------------------------------------------------
+    def _command_watchdog(self, now):
+        """Brake every robot whose last command is older than ``command_timeout``."""
+        for i, last in enumerate(self.last_command_ns):
+            if last is not None and now - last > self.command_timeout_ns \
+                    and not self.braking[i]:
+                self.braking[i] = True
+                self.u_hold[i] = 0.0
+                self.get_logger().warning(
+                    f'{self.robots[i]}: no voltage command for {to_s(now - last):.3f} s '
+                    f"(command_timeout {self.params.view['command_timeout']} s); braking")
+
     def _on_realtime_tick(self):
         now = self.get_clock().now().nanoseconds
+        self._command_watchdog(now)
         if self.t0_ns is None:
             self.t0_ns = self.last_ns = now
         else:

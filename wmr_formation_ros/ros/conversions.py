@@ -9,6 +9,7 @@ messages; the caller decides how to reject them.
 import math
 
 from builtin_interfaces.msg import Duration, Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, Transform, Twist
 from nav_msgs.msg import Odometry
 import numpy as np
@@ -16,9 +17,11 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
-from ..core.geometry import quaternion_to_yaw, yaw_to_quaternion
+from .validation import check_voltage_command, QUATERNION_TOLERANCE, yaw_of
+from ..core.geometry import yaw_to_quaternion
 from ..core.leader import Reference
 from ..core.timing import NS_PER_S, to_s
+from ..diagnostics import DIAGNOSTIC_KEYS
 
 LEADER_JOINT = 'leader'
 
@@ -39,13 +42,8 @@ def _set_quaternion(q_msg, yaw):
     q_msg.x, q_msg.y, q_msg.z, q_msg.w = x, y, z, w
 
 
-def _yaw(q_msg, what):
-    q = np.array([q_msg.x, q_msg.y, q_msg.z, q_msg.w], dtype=float)
-    if not np.all(np.isfinite(q)):
-        raise ValueError(f'{what}: non-finite orientation')
-    if not 0.5 < float(q @ q) < 2.0:
-        raise ValueError(f'{what}: orientation is not a unit quaternion')
-    return float(quaternion_to_yaw(q))
+def _yaw(q_msg, what, tolerance):
+    return yaw_of([q_msg.x, q_msg.y, q_msg.z, q_msg.w], tolerance, what)
 
 
 def _finite(values, what):
@@ -76,7 +74,7 @@ def reference_to_msg(ref, stamp_ns, frame_id):
     return msg
 
 
-def msg_to_reference(msg):
+def msg_to_reference(msg, quaternion_tolerance=QUATERNION_TOLERANCE):
     """Parse a leader reference; return ``(stamp_ns, frame_id, Reference)``."""
     if len(msg.points) != 1:
         raise ValueError(f'reference: expected exactly one point, got {len(msg.points)}')
@@ -87,7 +85,7 @@ def msg_to_reference(msg):
     stamp = time_to_ns(msg.header.stamp)
     tr, vel, acc = point.transforms[0], point.velocities[0], point.accelerations[0]
     p = _finite([tr.translation.x, tr.translation.y, 0.0], 'reference position')
-    p[2] = _yaw(tr.rotation, 'reference')
+    p[2] = _yaw(tr.rotation, 'reference', quaternion_tolerance)
     p_dot = _finite([vel.linear.x, vel.linear.y, vel.angular.z], 'reference velocity')
     p_ddot = _finite([acc.linear.x, acc.linear.y, acc.angular.z], 'reference acceleration')
     return stamp, msg.header.frame_id, Reference(to_s(stamp), p, p_dot, p_ddot)
@@ -103,13 +101,13 @@ def pose_to_msg(pose, stamp_ns, frame_id):
     return msg
 
 
-def msg_to_pose(msg):
+def msg_to_pose(msg, quaternion_tolerance=QUATERNION_TOLERANCE):
     """Parse ``PoseStamped``; return ``(stamp_ns, frame_id, pose (3,))``."""
     position = msg.pose.position
     pose = _finite([position.x, position.y, 0.0], 'pose position')
     if not math.isfinite(position.z):
         raise ValueError('pose position: non-finite z')
-    pose[2] = _yaw(msg.pose.orientation, 'pose')
+    pose[2] = _yaw(msg.pose.orientation, 'pose', quaternion_tolerance)
     return time_to_ns(msg.header.stamp), msg.header.frame_id, pose
 
 
@@ -120,9 +118,10 @@ def voltages_to_msg(u):
 
 def msg_to_voltages(msg):
     """Parse wheel voltages; raise ``ValueError`` unless exactly two finite values."""
-    if len(msg.data) != 2:
-        raise ValueError(f'wheel_voltages: expected 2 values, got {len(msg.data)}')
-    return _finite(list(msg.data), 'wheel_voltages')
+    reason = check_voltage_command(msg.data)
+    if reason is not None:
+        raise ValueError(f'wheel_voltages: {reason}')
+    return np.asarray(msg.data, dtype=float)
 
 
 def odometry_msg(pose, twist, stamp_ns, frame_id, child_frame_id):
@@ -141,3 +140,30 @@ def odometry_msg(pose, twist, stamp_ns, frame_id, child_frame_id):
 def clock_msg(ns):
     """``rosgraph_msgs/Clock`` at ``ns``."""
     return Clock(clock=ns_to_time(ns))
+
+
+# controller-state field -> diagnostics key (docs/diagnostics.md)
+DIAGNOSTIC_FIELDS = {'u_right_commanded': 'u_r_cmd', 'u_left_commanded': 'u_l_cmd'}
+
+
+def diagnostic_msg(stamp_ns, name, robot, level, message, state, values):
+    """
+    Build a one-status ``DiagnosticArray``.
+
+    ``values`` is ``{field: float}`` of the controller state (or empty); ``state``
+    one of :data:`wmr_formation_ros.diagnostics.STATES`; the key-values are
+    :data:`wmr_formation_ros.diagnostics.DIAGNOSTIC_KEYS`.
+    """
+    status = DiagnosticStatus(level=bytes([int(level)]), name=name, message=message,
+                              hardware_id=robot)
+    pairs = []
+    for key in DIAGNOSTIC_KEYS:
+        if key == 'state':
+            pairs.append(KeyValue(key='state', value=state))
+            continue
+        value = values.get(DIAGNOSTIC_FIELDS.get(key, key), float('nan'))
+        pairs.append(KeyValue(key=key, value=f'{value:.6g}'))
+    status.values = pairs
+    msg = DiagnosticArray(status=[status])
+    msg.header.stamp = ns_to_time(stamp_ns)
+    return msg

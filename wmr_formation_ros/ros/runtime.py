@@ -4,7 +4,8 @@ Process lifecycle shared by the nodes: init, signals, spin, clean exit.
 Nodes derive from :class:`FormationNode`.  :func:`run` installs its own SIGINT
 and SIGTERM handling (rclpy's is disabled) so that a node can still publish on
 the way out (the follower sends zero voltages, the simulator writes its record),
-and turns configuration errors raised while constructing the node (core builders
+and turns configuration errors raised by ``rclpy.init`` (an unparsable parameter
+file) or while constructing the node (core builders
 raise ``ValueError``/``KeyError`` naming the parameter) into a one-line message
 and exit status 2.
 """
@@ -13,6 +14,7 @@ import signal
 import sys
 
 import rclpy
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -48,7 +50,11 @@ def error_message(exc):
 
 def run(factory, args=None, name='node'):
     """Create the node with ``factory()``, spin until a signal or ``finish``; exit code."""
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except RCLError as exc:   # e.g. a malformed --params-file
+        print(f'[{name}] invalid configuration: {exc}', file=sys.stderr, flush=True)
+        return EXIT_CONFIG
     stop = {'signal': None}
 
     def handler(signum, _frame):

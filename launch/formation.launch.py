@@ -1,0 +1,44 @@
+"""
+Launch a formation team (thin wrapper over :mod:`wmr_formation_ros.team`).
+
+``ros2 launch wmr_formation_ros formation.launch.py config:=1 variant:=default
+simulator:=true lockstep:=false visualizer:=true`` starts exactly the processes that
+``wmr-formation run`` starts (same specs, through ``team.launch_node_kwargs``);
+``duration`` (s, simulator only) defaults to the scenario's ``T_f``.
+"""
+
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+
+from wmr_formation_ros.team import launch_node_kwargs, parse_bool, team_specs
+
+ARGUMENTS = (
+    ('config', '1', 'scenario 1, 2, 3, a scenario name or a scenario parameter file'),
+    ('variant', 'default', "'paper' (printed values) or 'default' (+ corrections.yaml)"),
+    ('simulator', 'true', 'true: plant_simulator; false: hardware (leader + followers)'),
+    ('lockstep', 'false', 'true: the simulator steps the team through /clock'),
+    ('visualizer', 'false', 'true: also formation_visualizer (/formation/markers)'),
+    ('duration', '', 's of simulated time; empty = the scenario length'),
+)
+
+
+def node_kwargs(config, variant, simulator, lockstep, visualizer, duration=''):
+    """Node keyword arguments of a team from launch-argument strings (no launch import)."""
+    specs = team_specs(config, variant, parse_bool(simulator), parse_bool(lockstep),
+                       float(duration) if duration else None,
+                       visualizer=parse_bool(visualizer))
+    return [launch_node_kwargs(spec) for spec in specs]
+
+
+def _nodes(context):
+    values = {name: LaunchConfiguration(name).perform(context) for name, *_ in ARGUMENTS}
+    return [Node(**kwargs) for kwargs in node_kwargs(**values)]
+
+
+def generate_launch_description():
+    """Launch description: the arguments, then the team's nodes."""
+    return LaunchDescription(
+        [DeclareLaunchArgument(name, default_value=default, description=text)
+         for name, default, text in ARGUMENTS] + [OpaqueFunction(function=_nodes)])

@@ -1,0 +1,376 @@
+"""
+Issue #5: one follower process against untrusted inputs over DDS.
+
+Every bad input is answered with zero voltages and a fail-safe controller state,
+the follower recovers by itself on good data, times out missing poses and
+references, reports the fail-safe in ``/diagnostics`` and never publishes a
+non-finite or over-limit voltage nor exits.
+"""
+
+import signal
+import subprocess
+import sys
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+import numpy as np
+import pytest
+from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from ros_test_utils import output_of, params_files, ProbeNode, ROOT, start_node, stop_nodes
+from std_msgs.msg import Float64MultiArray
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+from conftest import make_ros_env
+from wmr_formation_ros.core.leader import build_leader
+from wmr_formation_ros.core.simulation import Scenario
+from wmr_formation_ros.core.timing import to_s
+from wmr_formation_ros.diagnostics import ERROR, INDEX, OK, status_name, WARN
+from wmr_formation_ros.ros import qos
+from wmr_formation_ros.ros.conversions import pose_to_msg, reference_to_msg
+
+ROBOT = 'follower_1'
+NODE = f'/{ROBOT}/follower_controller'
+LIMIT = 24.0
+POSE_TIMEOUT = 0.5
+PERIOD = 0.02
+# The follower runs on the wall clock: stamps are "now"; the probe shares the machine.
+SLACK = 0.15   # s of scheduling/DDS latency allowed on a loaded 2-core machine
+
+
+class Driver:
+    """Test side of one follower: reference and pose publisher, answer collector."""
+
+    def __init__(self, probe):
+        node = probe.node
+        self.probe = probe
+        self.ref_pub = node.create_publisher(MultiDOFJointTrajectory, '/leader/reference',
+                                             qos.REFERENCE_PUB)
+        self.pose_pub = node.create_publisher(PoseStamped, f'/{ROBOT}/pose', qos.POSE)
+        self.voltages = []   # (monotonic receipt time, data)
+        self.states = {}     # t -> controller state row
+        self.diagnostics = []
+        node.create_subscription(
+            Float64MultiArray, f'/{ROBOT}/wheel_voltages',
+            lambda m: self.voltages.append((time.monotonic(), np.array(m.data))), qos.VOLTAGES)
+        node.create_subscription(
+            Float64MultiArray, f'/{ROBOT}/controller_state',
+            lambda m: self.states.__setitem__(m.data[INDEX['t']], np.array(m.data)),
+            qos.VOLTAGES)
+        node.create_subscription(
+            DiagnosticArray, '/diagnostics',
+            lambda m: self.diagnostics.extend(s for s in m.status
+                                              if s.name == status_name(ROBOT)), 10)
+        probe.spin_until(lambda: self.pose_pub.get_subscription_count() > 0
+                         and self.ref_pub.get_subscription_count() > 0
+                         and node.count_publishers(f'/{ROBOT}/controller_state') > 0,
+                         30, 'the follower to connect')
+        self.leader = build_leader(Scenario.load(1).leader_params())
+        self.t0 = time.time_ns()
+        self.last_stamp = None
+        self.k = 0
+
+    def now_ns(self):
+        """Wall-clock stamp (the follower's node clock)."""
+        return time.time_ns()
+
+    def reference(self, stamp, frame='world', corrupt=None):
+        """Publish the leader reference valid at ``stamp``."""
+        ref = self.leader.reference(to_s(stamp - self.t0))
+        msg = reference_to_msg(ref, stamp, frame)
+        if corrupt is not None:
+            corrupt(msg)
+        self.ref_pub.publish(msg)
+
+    def pose(self, k):
+        """Scripted pose near follower_1's formation place, moving."""
+        return np.array([-1.0 + 0.01 * k, 1.0 + 0.004 * k, 0.01 * k])
+
+    def send(self, msg, timeout=1.0):
+        """Publish a pose (re-sent if lost) and return its controller-state row."""
+        t = to_s(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
+        for _ in range(4):
+            self.pose_pub.publish(msg)
+            try:
+                self.probe.spin_until(lambda: t in self.states, timeout, 'the answer')
+                return self.states[t]
+            except AssertionError:
+                continue
+        raise AssertionError('no answer to a pose')
+
+    def good(self, ref=True):
+        """One valid step; return the state row."""
+        stamp = self.now_ns()
+        if ref:
+            self.reference(stamp - 2_000_000)
+            self.probe.spin_for(0.01)
+        row = self.send(pose_to_msg(self.pose(self.k), stamp, 'world'))
+        self.last_stamp = stamp
+        self.k += 1
+        return row
+
+    def bad(self, msg):
+        """Send a pose that must be rejected; return its state row."""
+        self.k += 1
+        return self.send(msg)
+
+    def pose_msg(self, stamp=None, frame='world'):
+        """A valid pose message at ``stamp`` (now)."""
+        return pose_to_msg(self.pose(self.k), self.now_ns() if stamp is None else stamp, frame)
+
+
+def assert_failsafe(row):
+    """State row of a step answered with zero voltages."""
+    assert row[INDEX['failsafe']] == 1.0
+    assert row[INDEX['u_r']] == 0.0 and row[INDEX['u_l']] == 0.0
+
+
+def assert_controlled(row):
+    """State row of a normally controlled step."""
+    assert row[INDEX['failsafe']] == 0.0
+    u = row[[INDEX['u_r'], INDEX['u_l']]]
+    assert np.all(np.isfinite(u)) and np.abs(u).max() > 1e-3
+
+
+def _set_quaternion(msg, x, y, z, w):
+    q = msg.pose.orientation
+    q.x, q.y, q.z, q.w = x, y, z, w
+    return msg
+
+
+@pytest.fixture(scope='module')
+def follower(tmp_path_factory):
+    """A follower with default timeouts and condition (55) enforced."""
+    tmp = tmp_path_factory.mktemp('safety_follower')
+    env = make_ros_env(tmp / 'ros_log')
+    proc = start_node('follower_controller',
+                      ['-r', f'__ns:=/{ROBOT}', *params_files(1),
+                       '-p', 'allow_condition_55_violation:=false'], env, tmp)
+    try:
+        with ProbeNode(env) as probe:
+            driver = Driver(probe)
+            for _ in range(5):
+                driver.good()
+            yield proc, driver
+    finally:
+        stop_nodes([proc])
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_bad_poses_fail_safe_and_recover(follower):
+    proc, d = follower
+    assert_controlled(d.good())
+    nan = float('nan')
+    cases = {
+        'nan position': lambda: pose_to_msg(np.array([nan, 0.0, 0.0]), d.now_ns(), 'world'),
+        'inf position': lambda: pose_to_msg(np.array([1.0, np.inf, 0.0]), d.now_ns(),
+                                            'world'),
+        'nan quaternion (lost body)': lambda: _set_quaternion(d.pose_msg(), nan, nan, nan, nan),
+        'non-unit quaternion': lambda: _set_quaternion(d.pose_msg(), 0.0, 0.0, 0.0, 1.2),
+        'wrong frame': lambda: d.pose_msg(frame='odom'),
+        'repeated stamp': lambda: d.pose_msg(stamp=d.last_stamp),
+        'stamp backwards': lambda: d.pose_msg(stamp=d.last_stamp - 10_000_000),
+        'stamp in the future': lambda: d.pose_msg(stamp=d.now_ns() + 5_000_000_000),
+    }
+    for name, make in cases.items():
+        row = d.bad(make())
+        try:
+            assert_failsafe(row)
+        except AssertionError as exc:
+            raise AssertionError(f'{name}: not rejected') from exc
+        d.probe.spin_for(0.05)
+        diag = d.diagnostics[-1]
+        assert diag.level == bytes([ERROR]) and diag.message.startswith('failsafe:'), name
+        assert_controlled(d.good())   # recovers at once on good data
+        assert d.diagnostics[-1].level in (bytes([OK]), bytes([WARN])), name
+    assert proc.poll() is None
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_rejections_are_logged_once_per_burst(follower):
+    proc, d = follower
+    d.good()
+    before = output_of(proc).count('fail-safe: pose frame')
+    for _ in range(4):
+        assert_failsafe(d.bad(d.pose_msg(frame='map')))
+    d.good()
+    d.probe.spin_for(0.2)
+    assert output_of(proc).count("fail-safe: pose frame 'map'") - before == 1
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_bad_references_fail_safe(follower):
+    _proc, d = follower
+    d.good()
+
+    def nan_velocity(msg):
+        msg.points[0].velocities[0].linear.x = float('nan')
+
+    def nan_rotation(msg):
+        q = msg.points[0].transforms[0].rotation
+        q.x = q.y = q.z = q.w = float('nan')
+
+    for name, kwargs in (('nan velocity', {'corrupt': nan_velocity}),
+                         ('nan orientation', {'corrupt': nan_rotation}),
+                         ('wrong frame', {'frame': 'odom'})):
+        d.reference(d.now_ns() - 2_000_000, **kwargs)
+        d.probe.spin_for(0.05)
+        row = d.bad(d.pose_msg())
+        try:
+            assert_failsafe(row)
+        except AssertionError as exc:
+            raise AssertionError(f'reference {name}: not rejected') from exc
+        assert_controlled(d.good())
+    # stale: the newest reference is older than reference_timeout (0.5 s) at the pose
+    d.reference(d.now_ns() - 800_000_000)
+    d.probe.spin_for(0.05)
+    stamp = d.now_ns()
+    d.references_skipped = True
+    assert_failsafe(d.bad(d.pose_msg(stamp=stamp)))
+    assert_controlled(d.good())
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_pose_timeout_zeroes_then_reinitialises(follower):
+    proc, d = follower
+    for _ in range(10):
+        row = d.good()
+    assert np.abs(row[[INDEX['z_dot_hat1'], INDEX['z_dot_hat2']]]).max() > 0.0
+    sent = time.monotonic()
+    count = len(d.voltages)
+    # references keep coming (50 Hz), poses stop
+    deadline = sent + POSE_TIMEOUT + 1.0
+    while time.monotonic() < deadline:
+        d.reference(d.now_ns())
+        d.probe.spin_for(PERIOD)
+    after = [(t - sent, u) for t, u in d.voltages[count:]]
+    zeros = [t for t, u in after if not u.any()]
+    assert zeros, 'no zero voltages after the pose timeout'
+    assert POSE_TIMEOUT - 0.01 <= zeros[0] <= POSE_TIMEOUT + PERIOD + SLACK, zeros[0]
+    assert all(not u.any() for _, u in after)          # nothing but zeros
+    assert len(zeros) >= 0.5 * (1.0 - SLACK) / PERIOD  # kept at zero, ~ control rate
+    d.probe.spin_for(0.05)
+    assert any(s.message == 'failsafe: pose timeout' or 'pose timeout' in s.message
+               for s in d.diagnostics[-3:])
+    assert d.diagnostics[-1].level == bytes([ERROR])
+    row = d.good()   # poses return: resumed, observer restarted on the measurement
+    assert_controlled(row)
+    np.testing.assert_array_equal(row[[INDEX['z_dot_hat1'], INDEX['z_dot_hat2']]], 0.0)
+    assert_controlled(d.good())
+    assert proc.poll() is None
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_reference_timeout_zeroes(follower):
+    _proc, d = follower
+    d.good()
+    rows = []
+    deadline = time.monotonic() + POSE_TIMEOUT + 0.6
+    while time.monotonic() < deadline:
+        rows.append((time.monotonic(), d.good(ref=False)))   # poses only
+        d.probe.spin_for(PERIOD)
+    start = rows[0][0]
+    late = [r for t, r in rows if t - start > POSE_TIMEOUT + SLACK]
+    assert late and all(r[INDEX['failsafe']] == 1.0 for r in late)
+    assert all(r[INDEX['u_r']] == 0.0 for r in late)
+    assert_controlled(d.good())   # the leader is back
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_garbage_never_yields_bad_voltages(follower):
+    proc, d = follower
+    rng = np.random.default_rng(5)
+    specials = np.array([np.nan, np.inf, -np.inf, 1e308, -1e308, 0.0, 1e-300])
+    for i in range(120):
+        msg = d.pose_msg()
+        if i % 4:
+            values = rng.choice(specials, 7) if i % 3 else rng.normal(0, 1e3, 7)
+            p, q = msg.pose.position, msg.pose.orientation
+            p.x, p.y, p.z, q.x, q.y, q.z, q.w = (float(v) for v in values)
+            msg.header.stamp.sec = int(rng.integers(0, 2 ** 31 - 1))
+        d.reference(d.now_ns())
+        d.pose_pub.publish(msg)
+        d.probe.spin_for(0.005)
+    d.probe.spin_for(0.3)
+    d.good()
+    u = np.array([v for _, v in d.voltages])
+    assert np.all(np.isfinite(u)) and np.abs(u).max() <= LIMIT
+    assert proc.poll() is None, output_of(proc)
+
+
+def _param(name, value):
+    if isinstance(value, list):
+        v = ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=value)
+    else:
+        v = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=float(value))
+    return ParameterMsg(name=name, value=v)
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_runtime_parameters_validated(follower):
+    _proc, d = follower
+    setter = d.probe.node.create_client(SetParameters, f'{NODE}/set_parameters')
+    for name, value, reason in (
+            ('voltage_limit', 30.0, "'hardware_voltage_limit'"),
+            ('proposed.omega', [0.5, 0.5], 'condition (55)'),
+            ('formation.theta', 1.56, 'badly conditioned'),
+            ('pose_timeout', 0.0, "'pose_timeout'"),
+            ('formation.transition_time', 0.0, "'formation.transition_time'")):
+        result = d.probe.call(setter, SetParameters.Request(
+            parameters=[_param(name, value)])).results[0]
+        assert not result.successful, name
+        assert reason in result.reason, (name, result.reason)
+    assert_controlled(d.good())
+    all_u = np.array([v for _, v in d.voltages])
+    assert np.all(np.isfinite(all_u)) and np.abs(all_u).max() <= LIMIT
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_invalid_startup_configuration_is_refused(tmp_path):
+    env = make_ros_env(tmp_path / 'ros_log')
+    bad_yaml = tmp_path / 'malformed.yaml'
+    bad_yaml.write_text('/**:\n  ros__parameters:\n    formation: [1, 2\n')
+    base = ['-r', '__ns:=/follower_1', *params_files(1)]
+    cases = [
+        (['-p', 'voltage_limit:=30.0'], "'hardware_voltage_limit'"),
+        (['-p', 'allow_condition_55_violation:=false', '-p', 'proposed.omega:=[0.5, 0.5]'],
+         'condition (55)'),
+        (['-p', 'pose_timeout:=0.0'], "'pose_timeout'"),
+        (['-p', 'controller:=pid'], "'controller'"),
+        (['--params-file', str(bad_yaml)], 'params file'),
+    ]
+    files = [tmp_path / f'theta_{i}.yaml' for i in range(1)]
+    files[0].write_text('/follower_1/follower_controller:\n  ros__parameters:\n'
+                        '    formation:\n      theta: 1.56\n')
+    cases.append((['--params-file', str(files[0])], 'badly conditioned'))
+    procs = [subprocess.Popen([sys.executable, '-m', 'wmr_formation_ros.nodes.follower_controller',
+                               '--ros-args', *base, *extra], env=env, cwd=str(ROOT),
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+             for extra, _ in cases]
+    # the paper variant violates (55) through Omega: allowed there, with a warning
+    paper = start_node('follower_controller', ['-r', '__ns:=/follower_1',
+                                               *params_files(1, 'paper')], env, tmp_path)
+    try:
+        for proc, (extra, text) in zip(procs, cases):
+            out, _ = proc.communicate(timeout=40)
+            assert proc.returncode == 2, (extra, out)
+            assert 'invalid configuration' in out and text in out, (extra, out)
+        deadline = time.monotonic() + 30
+        while 'condition (55) violated' not in output_of(paper):
+            assert paper.poll() is None and time.monotonic() < deadline, output_of(paper)
+            time.sleep(0.1)
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        assert stop_nodes([paper], sig=signal.SIGTERM) == [0]

@@ -1,0 +1,211 @@
+"""
+Input and parameter validation of the nodes, as pure functions (no ROS import).
+
+What a follower must not trust (issue #5, docs/hardware.md): every check returns
+``None`` for good data or a short reason, which the node logs (once per burst,
+:class:`BurstLog`) and answers with zero voltages.  Parameter checks raise
+``ValueError`` naming the parameter and the rule, which the node turns into a
+refused start-up (exit status 2) or a refused ``set_parameters``.
+"""
+
+import math
+
+import numpy as np
+
+from ..core.controllers import CONTROLLERS, ProposedGains
+from ..core.formation import validate_formation
+from ..core.geometry import quaternion_to_yaw
+
+NS_PER_S = 1_000_000_000
+
+# Defaults of the safety parameters of the follower (seconds unless noted).
+POSE_TIMEOUT = 0.5             # like diff_drive_controller's cmd_vel_timeout
+REFERENCE_TIMEOUT = 0.5
+MAX_FUTURE_STAMP = 0.25        # a stamp this far ahead of the node clock is rejected
+QUATERNION_TOLERANCE = 0.01    # | ||q|| - 1 | allowed
+HARDWARE_VOLTAGE_LIMIT = 24.0  # V
+TRANSITION_TIME = 3.0          # s, duration of a runtime formation change
+COMMAND_TIMEOUT = 0.2          # s, plant simulator: brake after this long without commands
+
+
+def yaw_of(q, tolerance, what):
+    """
+    Return the yaw of quaternion ``q = (x, y, z, w)``.
+
+    Raises ``ValueError`` for non-finite components (mocap sends a NaN quaternion
+    for a lost body) and for a norm farther than ``tolerance`` from 1.
+    """
+    q = np.asarray(q, dtype=float)
+    if not np.all(np.isfinite(q)):
+        raise ValueError(f'{what}: non-finite orientation')
+    norm = math.sqrt(float(q @ q))
+    if not abs(norm - 1.0) <= tolerance:
+        raise ValueError(f'{what}: orientation is not a unit quaternion '
+                         f'(norm {norm:.6g}, tolerance {tolerance:g})')
+    return float(quaternion_to_yaw(q))
+
+
+def frame_error(frame, expected, what):
+    """Reason if ``frame`` is not ``expected``, else None."""
+    if frame != expected:
+        return f'{what} frame {frame!r} is not {expected!r}'
+    return None
+
+
+def stamp_error(stamp_ns, prev_ns, now_ns, max_future_ns, what='pose'):
+    """
+    Reason why a stamp cannot be trusted, else None.
+
+    A stamp must be strictly after the previous accepted one (``prev_ns``, None at
+    the start) and not more than ``max_future_ns`` ahead of the node clock
+    ``now_ns`` (skipped while the clock reads 0: simulated time not started yet).
+    """
+    if prev_ns is not None and stamp_ns <= prev_ns:
+        kind = 'repeats' if stamp_ns == prev_ns else 'goes backwards from'
+        return f'{what} stamp {stamp_ns} ns {kind} {prev_ns} ns'
+    if now_ns > 0 and stamp_ns - now_ns > max_future_ns:
+        return (f'{what} stamp {(stamp_ns - now_ns) / NS_PER_S:.3f} s in the future '
+                f'of the node clock')
+    return None
+
+
+def reference_error(pose_stamp_ns, ref_stamp_ns, timeout_ns):
+    """Reason if no reference exists or it is older (or newer) than ``timeout_ns``."""
+    if ref_stamp_ns is None:
+        return 'no leader reference received'
+    age = pose_stamp_ns - ref_stamp_ns
+    if abs(age) > timeout_ns:
+        return (f'leader reference stale ({age / NS_PER_S:.3f} s from the pose, '
+                f'reference_timeout {timeout_ns / NS_PER_S:g} s)')
+    return None
+
+
+def timeout_error(now_ns, last_ns, timeout_ns, what):
+    """Reason if nothing arrived for longer than ``timeout_ns`` (``last_ns`` = last arrival)."""
+    if now_ns - last_ns > timeout_ns:
+        return f'{what} timeout ({(now_ns - last_ns) / NS_PER_S:.3f} s without {what})'
+    return None
+
+
+class BurstLog:
+    """
+    Decide when a rejection is logged: once when a burst starts, then throttled.
+
+    A burst is a run of rejections between two accepted inputs.  Within a burst a
+    new reason is logged at most every ``throttle_s`` seconds.
+    """
+
+    def __init__(self, throttle_s=1.0):
+        self.throttle_ns = int(throttle_s * NS_PER_S)
+        self.in_burst = False
+        self.last_ns = None
+        self.count = 0
+
+    def reject(self, now_ns):
+        """Record a rejection at ``now_ns``; return True if it should be logged."""
+        self.count += 1
+        if not self.in_burst:
+            self.in_burst = True
+            self.last_ns = now_ns
+            return True
+        if now_ns - self.last_ns >= self.throttle_ns:
+            self.last_ns = now_ns
+            return True
+        return False
+
+    def accept(self):
+        """Record an accepted input; return the number of rejections of the ended burst."""
+        ended = self.count if self.in_burst else 0
+        self.in_burst = False
+        self.count = 0
+        return ended
+
+
+def _positive(view, name, allow_zero=False):
+    value = view.get(name)
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f'parameter {name!r} must be a number, got {value!r}') from None
+    ok = value >= 0.0 if allow_zero else value > 0.0
+    if not (math.isfinite(value) and ok):
+        rule = 'non-negative' if allow_zero else 'positive'
+        raise ValueError(f'parameter {name!r} must be finite and {rule}, got {value}')
+    return value
+
+
+def check_safety_parameters(view):
+    """Validate the follower's safety parameters; raise ValueError naming the rule."""
+    for name in ('pose_timeout', 'reference_timeout', 'formation.transition_time',
+                 'control_period', 'hardware_voltage_limit'):
+        _positive(view, name)
+    _positive(view, 'max_future_stamp', allow_zero=True)
+    tol = _positive(view, 'quaternion_tolerance')
+    if not tol < 1.0:
+        raise ValueError(f"parameter 'quaternion_tolerance' must be below 1, got {tol}")
+    limit = _positive(view, 'voltage_limit')
+    hardware = float(view['hardware_voltage_limit'])
+    if limit > hardware:
+        raise ValueError(f"parameter 'voltage_limit' ({limit:g} V) must not exceed "
+                         f"'hardware_voltage_limit' ({hardware:g} V)")
+
+
+def check_condition_55(view):
+    """
+    Check condition (55) of the paper for the proposed law.
+
+    Returns the list of violated parts when ``allow_condition_55_violation`` is
+    true (the node warns), raises ValueError when it is false, and returns an
+    empty list when the condition holds or the comparison law is used.
+    """
+    if str(view.get('controller')) != 'proposed':
+        return []
+    problems = ProposedGains.from_params(view).condition_55()
+    if problems and not bool(view.get('allow_condition_55_violation', False)):
+        raise ValueError('gains violate condition (55) of the paper: ' + '; '.join(problems)
+                         + " (set 'allow_condition_55_violation: true' to run anyway, "
+                         'see docs/paper_notes.md item 2)')
+    return problems
+
+
+def check_follower_parameters(view):
+    """
+    Validate a follower's parameter view before building its controller.
+
+    Raises ``ValueError`` naming the parameter and the rule; returns warnings
+    (violated parts of condition (55) when explicitly allowed).
+    """
+    controller = str(view.get('controller'))
+    if controller not in CONTROLLERS:
+        raise ValueError(f"parameter 'controller' must be one of {CONTROLLERS}, "
+                         f'not {controller!r}')
+    check_safety_parameters(view)
+    validate_formation(view['formation.rho'], view['formation.theta'])
+    return check_condition_55(view)
+
+
+def check_formation_path(samples):
+    """Validate every ``(rho, theta)`` of a planned formation transition (ValueError)."""
+    samples = np.asarray(samples, dtype=float).reshape(-1, 2)
+    try:
+        validate_formation(samples[:, 0], samples[:, 1])
+    except ValueError as exc:
+        raise ValueError(f'formation transition passes an unusable formation: {exc}') \
+            from None
+
+
+def check_voltage_command(data, n_expected=2):
+    """Reason why a wheel voltage command is unusable, else None."""
+    if len(data) != n_expected:
+        return f'expected {n_expected} values, got {len(data)}'
+    values = np.asarray(data, dtype=float)
+    if not np.all(np.isfinite(values)):
+        return f'non-finite value {values.tolist()}'
+    return None
+
+
+def clamp_voltages(u, limit):
+    """Clamp voltages to ``[-limit, limit]``; non-finite entries become 0."""
+    u = np.asarray(u, dtype=float)
+    u = np.where(np.isfinite(u), u, 0.0)
+    return np.minimum(np.maximum(u, -limit), limit)
