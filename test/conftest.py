@@ -51,11 +51,18 @@ def _try_reserve(domain):
 
 def next_domain_id():
     """Return a domain ID reserved for this session and used by nobody else."""
-    for _ in range(_DOMAIN_COUNT):
+    for _ in range(2 * _DOMAIN_COUNT):
         domain = _DOMAIN_MIN + (_OFFSET + next(_counter)) % _DOMAIN_COUNT
         if domain not in _held and _try_reserve(domain):
             return domain
     raise RuntimeError('no free ROS domain id left in 1..101')
+
+
+def release_domain(domain):
+    """Give a domain reserved by :func:`next_domain_id` back (other sessions may take it)."""
+    handle = _held.pop(int(domain), None)
+    if handle is not None:
+        handle.close()
 
 
 SESSION_DOMAIN_ID = next_domain_id()
@@ -101,7 +108,9 @@ def make_ros_env(log_dir, domain_id=None, base=None):
 @pytest.fixture
 def ros_env(tmp_path):
     """Environment dict for ROS 2 subprocesses, with a test-unique domain."""
-    return make_ros_env(tmp_path / 'ros_log')
+    env = make_ros_env(tmp_path / 'ros_log')
+    yield env
+    release_domain(env['ROS_DOMAIN_ID'])
 
 
 @pytest.fixture

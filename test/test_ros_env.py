@@ -15,11 +15,21 @@ def test_process_env_is_isolated():
 
 
 def test_ros_env_domains_are_unique(tmp_path):
-    from conftest import make_ros_env
-    domains = [int(make_ros_env(tmp_path / str(i))['ROS_DOMAIN_ID']) for i in range(100)]
-    assert len(set(domains)) == 100
-    assert int(os.environ['ROS_DOMAIN_ID']) not in domains
-    assert all(1 <= d <= 101 for d in domains)
+    """Domains handed out are distinct, reserved machine-wide, and can be released."""
+    import fcntl
+
+    from conftest import _LOCK_DIR, make_ros_env, release_domain
+    domains = [int(make_ros_env(tmp_path / str(i))['ROS_DOMAIN_ID']) for i in range(20)]
+    try:
+        assert len(set(domains)) == 20
+        assert int(os.environ['ROS_DOMAIN_ID']) not in domains
+        assert all(1 <= d <= 101 for d in domains)
+        with open(_LOCK_DIR / f'{domains[0]}.lock', 'w') as other:  # another session's view
+            with pytest.raises(OSError):
+                fcntl.flock(other, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    finally:
+        for domain in domains:
+            release_domain(domain)
 
 
 @pytest.mark.ros
