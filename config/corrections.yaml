@@ -2,6 +2,7 @@
 # Each value below overrides a printed one; docs/paper_notes.md gives the evidence.
 /**:
   ros__parameters:
+    allow_condition_55_violation: false   # the corrected gains satisfy (55): refuse otherwise
     robot:
       K_tau: 0.2639             # N m/A: the printed unit "oz-in/A" is a typo (notes, item 1)
     plant:

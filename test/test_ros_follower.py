@@ -112,8 +112,8 @@ def _run_steps(harness, n):
 @pytest.mark.ros
 @pytest.mark.timeout(90)
 def test_follower_matches_core_and_rejects_bad_input(ros_env, tmp_path):
-    proc = start_node('follower_controller', ['-r', f'__ns:=/{ROBOT}', *params_files(1),
-                                             *NO_WATCHDOG],
+    proc = start_node('follower_controller',
+                      ['-r', f'__ns:=/{ROBOT}', *params_files(1), *NO_WATCHDOG],
                       ros_env, tmp_path)
     try:
         with ProbeNode(ros_env) as probe:
@@ -152,8 +152,8 @@ def _param(name, value):
 @pytest.mark.ros
 @pytest.mark.timeout(90)
 def test_runtime_parameters(ros_env, tmp_path):
-    proc = start_node('follower_controller', ['-r', f'__ns:=/{ROBOT}', *params_files(1),
-                                             *NO_WATCHDOG],
+    proc = start_node('follower_controller',
+                      ['-r', f'__ns:=/{ROBOT}', *params_files(1), *NO_WATCHDOG],
                       ros_env, tmp_path)
     try:
         with ProbeNode(ros_env) as probe:

@@ -12,6 +12,7 @@ import subprocess
 import sys
 import time
 
+from conftest import make_ros_env
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 import numpy as np
@@ -22,9 +23,7 @@ from ros_test_utils import output_of, params_files, ProbeNode, ROOT, start_node,
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from conftest import make_ros_env
-from wmr_formation_ros.core.leader import build_leader
-from wmr_formation_ros.core.simulation import Scenario
+from wmr_formation_ros.core.leader import Reference
 from wmr_formation_ros.core.timing import to_s
 from wmr_formation_ros.diagnostics import ERROR, INDEX, OK, status_name, WARN
 from wmr_formation_ros.ros import qos
@@ -49,14 +48,14 @@ class Driver:
                                              qos.REFERENCE_PUB)
         self.pose_pub = node.create_publisher(PoseStamped, f'/{ROBOT}/pose', qos.POSE)
         self.voltages = []   # (monotonic receipt time, data)
-        self.states = {}     # t -> controller state row
+        self.states = []     # controller state rows, in arrival order
         self.diagnostics = []
         node.create_subscription(
             Float64MultiArray, f'/{ROBOT}/wheel_voltages',
             lambda m: self.voltages.append((time.monotonic(), np.array(m.data))), qos.VOLTAGES)
         node.create_subscription(
             Float64MultiArray, f'/{ROBOT}/controller_state',
-            lambda m: self.states.__setitem__(m.data[INDEX['t']], np.array(m.data)),
+            lambda m: self.states.append(np.array(m.data)),
             qos.VOLTAGES)
         node.create_subscription(
             DiagnosticArray, '/diagnostics',
@@ -66,8 +65,6 @@ class Driver:
                          and self.ref_pub.get_subscription_count() > 0
                          and node.count_publishers(f'/{ROBOT}/controller_state') > 0,
                          30, 'the follower to connect')
-        self.leader = build_leader(Scenario.load(1).leader_params())
-        self.t0 = time.time_ns()
         self.last_stamp = None
         self.k = 0
 
@@ -76,8 +73,8 @@ class Driver:
         return time.time_ns()
 
     def reference(self, stamp, frame='world', corrupt=None):
-        """Publish the leader reference valid at ``stamp``."""
-        ref = self.leader.reference(to_s(stamp - self.t0))
+        """Publish a standing leader reference stamped ``stamp``."""
+        ref = Reference(to_s(stamp), np.array([0.2, 0.1, 0.05]), np.zeros(3), np.zeros(3))
         msg = reference_to_msg(ref, stamp, frame)
         if corrupt is not None:
             corrupt(msg)
@@ -90,11 +87,15 @@ class Driver:
     def send(self, msg, timeout=1.0):
         """Publish a pose (re-sent if lost) and return its controller-state row."""
         t = to_s(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
+        first = len(self.states)
+
+        def answer():
+            return next((r for r in self.states[first:] if r[INDEX['t']] == t), None)
         for _ in range(4):
             self.pose_pub.publish(msg)
             try:
-                self.probe.spin_until(lambda: t in self.states, timeout, 'the answer')
-                return self.states[t]
+                self.probe.spin_until(lambda: answer() is not None, timeout, 'the answer')
+                return answer()
             except AssertionError:
                 continue
         raise AssertionError('no answer to a pose')
@@ -116,7 +117,7 @@ class Driver:
         return self.send(msg)
 
     def pose_msg(self, stamp=None, frame='world'):
-        """A valid pose message at ``stamp`` (now)."""
+        """Return a valid pose message at ``stamp`` (default: now)."""
         return pose_to_msg(self.pose(self.k), self.now_ns() if stamp is None else stamp, frame)
 
 
@@ -141,7 +142,7 @@ def _set_quaternion(msg, x, y, z, w):
 
 @pytest.fixture(scope='module')
 def follower(tmp_path_factory):
-    """A follower with default timeouts and condition (55) enforced."""
+    """Start a follower with default timeouts and condition (55) enforced."""
     tmp = tmp_path_factory.mktemp('safety_follower')
     env = make_ros_env(tmp / 'ros_log')
     proc = start_node('follower_controller',
@@ -173,6 +174,8 @@ def test_bad_poses_fail_safe_and_recover(follower):
         'repeated stamp': lambda: d.pose_msg(stamp=d.last_stamp),
         'stamp backwards': lambda: d.pose_msg(stamp=d.last_stamp - 10_000_000),
         'stamp in the future': lambda: d.pose_msg(stamp=d.now_ns() + 5_000_000_000),
+        'implausible position': lambda: pose_to_msg(np.array([1e300, 0.0, 0.0]), d.now_ns(),
+                                                    'world'),
     }
     for name, make in cases.items():
         row = d.bad(make())
@@ -184,6 +187,7 @@ def test_bad_poses_fail_safe_and_recover(follower):
         diag = d.diagnostics[-1]
         assert diag.level == bytes([ERROR]) and diag.message.startswith('failsafe:'), name
         assert_controlled(d.good())   # recovers at once on good data
+        d.probe.spin_for(0.05)
         assert d.diagnostics[-1].level in (bytes([OK]), bytes([WARN])), name
     assert proc.poll() is None
 
@@ -193,7 +197,7 @@ def test_bad_poses_fail_safe_and_recover(follower):
 def test_rejections_are_logged_once_per_burst(follower):
     proc, d = follower
     d.good()
-    before = output_of(proc).count('fail-safe: pose frame')
+    before = output_of(proc).count("fail-safe: pose frame 'map'")
     for _ in range(4):
         assert_failsafe(d.bad(d.pose_msg(frame='map')))
     d.good()
@@ -225,13 +229,6 @@ def test_bad_references_fail_safe(follower):
         except AssertionError as exc:
             raise AssertionError(f'reference {name}: not rejected') from exc
         assert_controlled(d.good())
-    # stale: the newest reference is older than reference_timeout (0.5 s) at the pose
-    d.reference(d.now_ns() - 800_000_000)
-    d.probe.spin_for(0.05)
-    stamp = d.now_ns()
-    d.references_skipped = True
-    assert_failsafe(d.bad(d.pose_msg(stamp=stamp)))
-    assert_controlled(d.good())
 
 
 @pytest.mark.ros
@@ -240,8 +237,9 @@ def test_pose_timeout_zeroes_then_reinitialises(follower):
     proc, d = follower
     for _ in range(10):
         row = d.good()
-    assert np.abs(row[[INDEX['z_dot_hat1'], INDEX['z_dot_hat2']]]).max() > 0.0
     sent = time.monotonic()
+    assert np.abs(row[[INDEX['z_dot_hat1'], INDEX['z_dot_hat2']]]).max() > 0.0
+    d.probe.spin_for(0.05)   # the answer to the last pose
     count = len(d.voltages)
     # references keep coming (50 Hz), poses stop
     deadline = sent + POSE_TIMEOUT + 1.0
@@ -267,18 +265,21 @@ def test_pose_timeout_zeroes_then_reinitialises(follower):
 
 @pytest.mark.ros
 @pytest.mark.timeout(60)
-def test_reference_timeout_zeroes(follower):
+def test_stale_reference_zeroes(follower):
     _proc, d = follower
     d.good()
+    lag = 0.8   # s; reference_timeout = 0.5 s
     rows = []
-    deadline = time.monotonic() + POSE_TIMEOUT + 0.6
-    while time.monotonic() < deadline:
-        rows.append((time.monotonic(), d.good(ref=False)))   # poses only
-        d.probe.spin_for(PERIOD)
-    start = rows[0][0]
-    late = [r for t, r in rows if t - start > POSE_TIMEOUT + SLACK]
+    start = time.monotonic()
+    while time.monotonic() < start + 2 * lag:
+        # references keep coming but lag the poses by 0.8 s: ignored while older than the
+        # last one, then accepted (fresh receipt) yet stale at the pose stamp
+        d.reference(d.now_ns() - int(lag * 1e9))
+        d.probe.spin_for(0.005)
+        rows.append((time.monotonic() - start, d.good(ref=False)))
+    late = [r for t, r in rows if t > POSE_TIMEOUT + SLACK]
     assert late and all(r[INDEX['failsafe']] == 1.0 for r in late)
-    assert all(r[INDEX['u_r']] == 0.0 for r in late)
+    assert all(r[INDEX['u_r']] == 0.0 and r[INDEX['u_l']] == 0.0 for r in late)
     assert_controlled(d.good())   # the leader is back
 
 
@@ -340,18 +341,22 @@ def test_invalid_startup_configuration_is_refused(tmp_path):
     bad_yaml = tmp_path / 'malformed.yaml'
     bad_yaml.write_text('/**:\n  ros__parameters:\n    formation: [1, 2\n')
     base = ['-r', '__ns:=/follower_1', *params_files(1)]
+    # a file loaded last: rcl lets a later --params-file win over -p for keys that a
+    # later file (corrections.yaml) also sets
+    omega = tmp_path / 'omega.yaml'
+    omega.write_text('/**:\n  ros__parameters:\n    allow_condition_55_violation: false\n'
+                     '    proposed:\n      omega: [0.5, 0.5]\n')
     cases = [
         (['-p', 'voltage_limit:=30.0'], "'hardware_voltage_limit'"),
-        (['-p', 'allow_condition_55_violation:=false', '-p', 'proposed.omega:=[0.5, 0.5]'],
-         'condition (55)'),
+        (['--params-file', str(omega)], 'condition (55)'),
         (['-p', 'pose_timeout:=0.0'], "'pose_timeout'"),
         (['-p', 'controller:=pid'], "'controller'"),
         (['--params-file', str(bad_yaml)], 'params file'),
     ]
-    files = [tmp_path / f'theta_{i}.yaml' for i in range(1)]
-    files[0].write_text('/follower_1/follower_controller:\n  ros__parameters:\n'
-                        '    formation:\n      theta: 1.56\n')
-    cases.append((['--params-file', str(files[0])], 'badly conditioned'))
+    theta = tmp_path / 'theta.yaml'
+    theta.write_text('/follower_1/follower_controller:\n  ros__parameters:\n'
+                     '    formation:\n      theta: 1.56\n')
+    cases.append((['--params-file', str(theta)], 'badly conditioned'))
     procs = [subprocess.Popen([sys.executable, '-m', 'wmr_formation_ros.nodes.follower_controller',
                                '--ros-args', *base, *extra], env=env, cwd=str(ROOT),
                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)

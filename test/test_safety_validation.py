@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
+from wmr_formation_ros.core.controllers import build_controller
 from wmr_formation_ros.core.simulation import Scenario
 from wmr_formation_ros.ros import validation as check
 from wmr_formation_ros.ros.controller_state import reinitialize
-from wmr_formation_ros.core.controllers import build_controller
 
 S = 1_000_000_000
 

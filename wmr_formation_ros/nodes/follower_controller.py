@@ -50,7 +50,7 @@ from ..ros.parameters import BIG, ParameterSet, shipped_specs, Spec
 from ..ros.runtime import error_message, FormationNode, main_for
 
 NAME = 'follower_controller'
-THROTTLE_S = 1.0
+THROTTLE_S = 5.0   # a continuing burst of rejections is reported again after this long
 DIAGNOSTICS_PERIOD_S = 1.0
 D, B = Parameter.Type.DOUBLE, Parameter.Type.BOOL
 FORMATION_KEYS = ('formation.rho', 'formation.theta')
@@ -323,7 +323,9 @@ class FollowerController(FormationNode):
             self.pending_pose = (stamp, pose)
             return self._flush_pending()
         newest = self.references[-1][0] if self.references else None
-        reason = check.reference_error(stamp, newest, self.reference_timeout_ns)
+        reason = check.reference_error(stamp, newest, self.reference_timeout_ns) \
+            or check.timeout_error(now, self.last_ref_rx, self.reference_timeout_ns,
+                                   'reference')
         if reason is not None:
             return self._reject_pose(stamp, reason)
         return self._control(stamp, pose)

@@ -17,7 +17,7 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
-from .validation import check_voltage_command, QUATERNION_TOLERANCE, yaw_of
+from .validation import check_voltage_command, position_of, QUATERNION_TOLERANCE, yaw_of
 from ..core.geometry import yaw_to_quaternion
 from ..core.leader import Reference
 from ..core.timing import NS_PER_S, to_s
@@ -84,7 +84,7 @@ def msg_to_reference(msg, quaternion_tolerance=QUATERNION_TOLERANCE):
         raise ValueError('reference: the point needs one transform, velocity and acceleration')
     stamp = time_to_ns(msg.header.stamp)
     tr, vel, acc = point.transforms[0], point.velocities[0], point.accelerations[0]
-    p = _finite([tr.translation.x, tr.translation.y, 0.0], 'reference position')
+    p = position_of([tr.translation.x, tr.translation.y, 0.0], 'reference position')
     p[2] = _yaw(tr.rotation, 'reference', quaternion_tolerance)
     p_dot = _finite([vel.linear.x, vel.linear.y, vel.angular.z], 'reference velocity')
     p_ddot = _finite([acc.linear.x, acc.linear.y, acc.angular.z], 'reference acceleration')
@@ -104,7 +104,7 @@ def pose_to_msg(pose, stamp_ns, frame_id):
 def msg_to_pose(msg, quaternion_tolerance=QUATERNION_TOLERANCE):
     """Parse ``PoseStamped``; return ``(stamp_ns, frame_id, pose (3,))``."""
     position = msg.pose.position
-    pose = _finite([position.x, position.y, 0.0], 'pose position')
+    pose = position_of([position.x, position.y, 0.0], 'pose position')
     if not math.isfinite(position.z):
         raise ValueError('pose position: non-finite z')
     pose[2] = _yaw(msg.pose.orientation, 'pose', quaternion_tolerance)

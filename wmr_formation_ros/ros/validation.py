@@ -26,6 +26,7 @@ QUATERNION_TOLERANCE = 0.01    # | ||q|| - 1 | allowed
 HARDWARE_VOLTAGE_LIMIT = 24.0  # V
 TRANSITION_TIME = 3.0          # s, duration of a runtime formation change
 COMMAND_TIMEOUT = 0.2          # s, plant simulator: brake after this long without commands
+POSITION_LIMIT = 1.0e6         # m, a finite but absurd position is not a measurement
 
 
 def yaw_of(q, tolerance, what):
@@ -43,6 +44,16 @@ def yaw_of(q, tolerance, what):
         raise ValueError(f'{what}: orientation is not a unit quaternion '
                          f'(norm {norm:.6g}, tolerance {tolerance:g})')
     return float(quaternion_to_yaw(q))
+
+
+def position_of(values, what, limit=POSITION_LIMIT):
+    """Return ``values`` as a float array; ValueError if non-finite or beyond ``limit`` m."""
+    values = np.asarray(values, dtype=float)
+    if not np.all(np.isfinite(values)):
+        raise ValueError(f'{what}: non-finite value {values.tolist()}')
+    if np.abs(values).max() > limit:
+        raise ValueError(f'{what}: implausible value {values.tolist()} (beyond {limit:g} m)')
+    return values
 
 
 def frame_error(frame, expected, what):

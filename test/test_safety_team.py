@@ -1,0 +1,306 @@
+"""
+Issue #5: a real-time team over DDS survives network faults and process crashes.
+
+One run of two followers of Scenario 1 (follower_1, follower_2) + leader +
+plant simulator.  The test process relays every pose from the simulator to the
+followers (``-r pose:=pose_relayed``), dropping 20 % of them and delaying the rest
+by 0-10 ms (+-5 ms of jitter around 5 ms), and injects in turn:
+
+A (0-9 s)    convergence under drops and jitter;
+B (9-11 s)   follower_2's pose stream stops: it brakes (simulator command_timeout,
+             then the follower's pose watchdog), follower_1 keeps formation;
+C (13-14.5 s) the leader process is frozen (SIGSTOP): every follower fails safe,
+             then resumes when it continues (SIGCONT);
+D (18 s)     follower_1 is killed (SIGKILL) and restarted: it re-converges,
+             follower_2 is unaffected;
+E (24 s)     follower_2's formation changes at run time (rho 3 -> 2 m,
+             theta -60 -> -30 deg, quintic over 3 s): it reaches the new shape.
+
+Bound: offline, the same drops and jitter (/tmp emulation with core.World, 3
+seeds) leave at most 0.092 m of formation error after 6 s (0.024 m after 9 s; no
+faults 0.089 m).  Real time adds a late start and scheduling jitter of a 2-core
+machine; 0.3 m (~3x) is far below the 3-4 m initial errors and the ~1 m the
+faults cause.
+"""
+
+import heapq
+import itertools
+import os
+import signal
+import time
+
+from conftest import make_ros_env
+from geometry_msgs.msg import PoseStamped
+import numpy as np
+import pytest
+from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from ros_test_utils import output_of, params_files, ProbeNode, start_node, stop_nodes
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
+
+from wmr_formation_ros.core.formation import output
+from wmr_formation_ros.core.simulation import Scenario
+from wmr_formation_ros.diagnostics import INDEX
+from wmr_formation_ros.ros import qos
+from wmr_formation_ros.ros.record import load_series
+
+ROBOTS = ('follower_1', 'follower_2')
+DROP, JITTER = 0.2, 0.005
+BOUND = 0.3            # m, see the module docstring
+LIMIT = 24.0
+POSE_TIMEOUT, REFERENCE_TIMEOUT, COMMAND_TIMEOUT, PERIOD = 0.5, 0.5, 0.2, 0.02
+SLACK = 0.15           # s of DDS/scheduling latency tolerated
+NEW_RHO, NEW_THETA = 2.0, -np.pi / 6
+TIMES = {'B': 9.0, 'B_end': 11.0, 'C': 13.0, 'C_end': 14.5, 'D': 18.0, 'E': 24.0,
+         'end': 31.0}
+
+
+class Relay:
+    """Forward poses to the followers with drops and random delays; can cut a robot."""
+
+    def __init__(self, node, seed=3):
+        self.rng = np.random.default_rng(seed)
+        self.seq = itertools.count()
+        self.queue = []
+        self.blocked = set()
+        self.last = {}   # robot -> (monotonic, wall ns) of the last forwarded pose
+        self.pubs = {r: node.create_publisher(PoseStamped, f'/{r}/pose_relayed', qos.POSE)
+                     for r in ROBOTS}
+        for r in ROBOTS:
+            node.create_subscription(PoseStamped, f'/{r}/pose',
+                                     lambda m, r=r: self._on_pose(r, m), qos.POSE)
+
+    def _on_pose(self, robot, msg):
+        if robot in self.blocked or self.rng.random() < DROP:
+            return
+        due = time.monotonic() + self.rng.uniform(0.0, 2 * JITTER)
+        heapq.heappush(self.queue, (due, next(self.seq), robot, msg))
+
+    def flush(self):
+        """Publish every pose whose delay has passed."""
+        now = time.monotonic()
+        while self.queue and self.queue[0][0] <= now:
+            _, _, robot, msg = heapq.heappop(self.queue)
+            if robot not in self.blocked:
+                self.pubs[robot].publish(msg)
+                self.last[robot] = (time.monotonic(), time.time_ns())
+
+
+def _params(names_values):
+    out = []
+    for name, value in names_values:
+        out.append(ParameterMsg(name=name, value=ParameterValue(
+            type=ParameterType.PARAMETER_DOUBLE, double_value=float(value))))
+    return out
+
+
+@pytest.fixture(scope='module')
+def run(tmp_path_factory):
+    """Run the whole fault schedule once; return everything the tests check."""
+    tmp = tmp_path_factory.mktemp('safety_team')
+    env = make_ros_env(tmp / 'ros_log')
+    team = tmp / 'team.yaml'
+    team.write_text('/**:\n  ros__parameters:\n    robots: [follower_1, follower_2]\n')
+    files = [*params_files(1), '--params-file', str(team)]
+    record = tmp / 'record.npz'
+
+    def follower(robot, tag=None):
+        return start_node('follower_controller', ['-r', f'__ns:=/{robot}',
+                                                  '-r', 'pose:=pose_relayed', *files],
+                          env, tmp, tag=tag or robot)
+    followers = {r: follower(r) for r in ROBOTS}
+    leader = start_node('virtual_leader', [*files, '-p', 'autostart:=false'], env, tmp)
+    sim = start_node('plant_simulator', [*files, '-p', f'record_path:={record}',
+                                         '-p', 'duration:=0.0'], env, tmp)
+    data = {'volts': {r: [] for r in ROBOTS}, 'states': {r: [] for r in ROBOTS}, 'wall': {},
+            'tmp': tmp, 'record': record}
+    try:
+        with ProbeNode(env) as probe:
+            node = probe.node
+            relay = Relay(node)
+            for r in ROBOTS:
+                node.create_subscription(
+                    Float64MultiArray, f'/{r}/wheel_voltages',
+                    lambda m, r=r: data['volts'][r].append((time.monotonic(),
+                                                            np.array(m.data))), qos.VOLTAGES)
+                node.create_subscription(
+                    Float64MultiArray, f'/{r}/controller_state',
+                    lambda m, r=r: data['states'][r].append((time.monotonic(),
+                                                             np.array(m.data))), qos.VOLTAGES)
+
+            def spin(until, action=None):
+                while time.monotonic() < until:
+                    probe.executor.spin_once(timeout_sec=0.002)
+                    relay.flush()
+                    if action is not None and action():
+                        action = None
+
+            probe.spin_until(lambda: all(node.count_subscribers(f'/{r}/pose_relayed') > 0
+                                         and node.count_publishers(f'/{r}/pose') > 0
+                                         for r in ROBOTS), 40, 'the team')
+            start = probe.node.create_client(Trigger, '/virtual_leader/start')
+            assert probe.call(start, Trigger.Request()).success
+            t0 = time.monotonic()
+            data['t0'], data['wall']['t0'] = t0, time.time_ns()
+
+            def mark(name):
+                data[name], data['wall'][name] = time.monotonic(), time.time_ns()
+            spin(t0 + TIMES['B'])
+            relay.blocked.add('follower_2')          # B: pose stream of follower_2 stops
+            mark('B')
+            spin(t0 + TIMES['B'] + 0.05)
+            data['B_last'] = relay.last['follower_2']
+            spin(t0 + TIMES['B_end'])
+            relay.blocked.discard('follower_2')
+            mark('B_end')
+            spin(t0 + TIMES['C'])
+            os.kill(leader.pid, signal.SIGSTOP)     # C: the leader freezes
+            mark('C')
+            spin(t0 + TIMES['C_end'])
+            os.kill(leader.pid, signal.SIGCONT)
+            mark('C_end')
+            spin(t0 + TIMES['D'])
+            os.kill(followers['follower_1'].pid, signal.SIGKILL)   # D: crash + restart
+            followers['follower_1'].wait(5)
+            mark('D')
+            followers['follower_1_restarted'] = follower('follower_1', 'follower_1_restarted')
+            spin(t0 + TIMES['E'])
+            setter = node.create_client(SetParameters,
+                                        '/follower_2/follower_controller/set_parameters')
+            future = setter.call_async(SetParameters.Request(parameters=_params(
+                [('formation.rho', NEW_RHO), ('formation.theta', NEW_THETA)])))
+            mark('E')                                # E: formation change
+            spin(t0 + TIMES['end'])
+            assert future.done() and all(r.successful for r in future.result().results)
+            mark('end')
+            data['alive'] = {r: p.poll() is None for r, p in followers.items()
+                             if r != 'follower_1'}
+    finally:
+        codes = stop_nodes([sim] + list(followers.values()) + [leader], sig=signal.SIGINT)
+    data['sim_code'] = codes[0]
+    data['logs'] = {tag: output_of(p) if not p.log_file.closed else p.log_path.read_text()
+                    for tag, p in [('sim', sim), *followers.items()]}
+    scenario = Scenario.load(1)
+    rho = np.array([scenario.follower_params(r)['formation.rho'] for r in ROBOTS])
+    theta = np.array([scenario.follower_params(r)['formation.theta'] for r in ROBOTS])
+    data['series'] = load_series(record, rho, theta)
+    data['rho'], data['theta'] = rho, theta
+    return data
+
+
+def _window(data, start, end):
+    """Mask of record rows with stamps between two wall times (ns)."""
+    stamps = data['series_stamps'] if 'series_stamps' in data else None
+    if stamps is None:
+        with np.load(data['record']) as rec:
+            stamps = data['series_stamps'] = rec['stamp_ns']
+    return (stamps >= start) & (stamps < end)
+
+
+def _errors(data, rho=None, theta=None):
+    s = data['series']
+    rho = data['rho'] if rho is None else rho
+    theta = data['theta'] if theta is None else theta
+    return np.linalg.norm(output(s['pose'], rho, theta) - s['leader'][:, None, :2], axis=2)
+
+
+def _wall(data, name, offset=0.0):
+    return data['wall'][name] + int(offset * 1e9)
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+@pytest.mark.timeout(120)
+def test_team_converges_with_dropped_and_jittered_poses(run):
+    assert run['sim_code'] == 0, run['logs']['sim']
+    err = _errors(run)
+    known = np.isfinite(err).all(axis=1)   # rows after the first leader reference
+    assert err[known][0].min() > 1.0       # it had to converge
+    window = _window(run, _wall(run, 't0', 7.0), _wall(run, 'B'))
+    assert window.sum() > 50
+    assert err[window].max() < BOUND, err[window].max(axis=0)
+    u = run['series']['u']
+    assert np.all(np.isfinite(u)) and np.abs(u).max() <= LIMIT
+    for r in ROBOTS:
+        volts = np.array([v for _, v in run['volts'][r]])
+        assert np.all(np.isfinite(volts)) and np.abs(volts).max() <= LIMIT
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(120)
+def test_lost_pose_stream_brakes_that_robot_only(run):
+    last_mono, last_wall = run['B_last']
+    timeout_at = last_mono + POSE_TIMEOUT
+    after = [(t, v) for t, v in run['volts']['follower_2'] if last_mono + 0.05 < t < run['B_end']]
+    zeros = [t for t, v in after if not v.any()]
+    assert zeros, 'follower_2 sent no zero voltages after its poses stopped'
+    assert timeout_at - 0.02 <= zeros[0] <= timeout_at + PERIOD + SLACK, zeros[0] - last_mono
+    assert all(not v.any() for t, v in after if t > timeout_at + SLACK)
+    assert len([t for t in zeros if t > timeout_at + SLACK]) > 30   # kept at zero
+    # the simulator brakes on its own command_timeout before the follower's watchdog
+    u2 = run['series']['u'][:, 1]
+    brake = _window(run, last_wall + int((COMMAND_TIMEOUT + 0.06) * 1e9),
+                    last_wall + int((POSE_TIMEOUT - 0.05) * 1e9))
+    assert brake.sum() >= 5 and not u2[brake].any(), u2[brake]
+    held = _window(run, last_wall + int((POSE_TIMEOUT + SLACK) * 1e9),
+                   _wall(run, 'B_end', -2 * PERIOD))
+    assert not u2[held].any()
+    assert 'follower_2: no voltage command' in run['logs']['sim']
+    err = _errors(run)
+    others = _window(run, _wall(run, 'B'), _wall(run, 'B_end'))
+    assert err[others, 0].max() < BOUND   # follower_1 keeps formation
+    assert err[others, 1].max() > err[others, 0].max()
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(120)
+def test_frozen_leader_fails_everyone_safe_then_resumes(run):
+    for r in ROBOTS:
+        volts = run['volts'][r]
+        failing = [v for t, v in volts
+                   if run['C'] + REFERENCE_TIMEOUT + SLACK < t < run['C_end']]
+        assert len(failing) > 20 and all(not v.any() for v in failing), r
+        resumed = [v for t, v in volts if run['C_end'] + 0.5 < t < run['C_end'] + 2.0]
+        assert any(v.any() for v in resumed), r
+    u = run['series']['u']
+    # a record row holds its voltages for the period after its stamp
+    frozen = _window(run, _wall(run, 'C', REFERENCE_TIMEOUT + SLACK),
+                     _wall(run, 'C_end', -2 * PERIOD))
+    assert frozen.sum() > 20 and not u[frozen].any()
+    err = _errors(run)
+    back = _window(run, _wall(run, 'C_end', 3.0), _wall(run, 'D'))
+    assert err[back].max() < BOUND, err[back].max(axis=0)
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(120)
+def test_killed_follower_restarts_and_reconverges(run):
+    assert all(run['alive'].values()), run['alive']
+    err = _errors(run)
+    during = _window(run, _wall(run, 'D'), _wall(run, 'E'))
+    assert err[during, 1].max() < BOUND   # follower_2 unaffected
+    # the simulator brakes the robot of the dead follower (command_timeout)
+    dead = _window(run, _wall(run, 'D', COMMAND_TIMEOUT + 0.06), _wall(run, 'D', 0.6))
+    assert dead.sum() >= 5 and not run['series']['u'][dead, 0].any()
+    end = _window(run, _wall(run, 'end', -2.0), _wall(run, 'end'))
+    assert err[end, 0].max() < BOUND, err[end, 0].max()
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(120)
+def test_runtime_formation_change_is_smooth(run):
+    rho = run['rho'].copy()
+    theta = run['theta'].copy()
+    rho[1], theta[1] = NEW_RHO, NEW_THETA
+    err_new = _errors(run, rho, theta)
+    end = _window(run, _wall(run, 'end', -3.0), _wall(run, 'end'))
+    assert err_new[end, 1].max() < BOUND, err_new[end, 1].max()
+    before = _window(run, _wall(run, 'E', -2.0), _wall(run, 'E'))
+    assert err_new[before, 1].min() > 0.8   # the shape did change
+    change = [s for t, s in run['states']['follower_2'] if run['E'] < t < run['end']]
+    u_cmd = np.array([s[[INDEX['u_r_cmd'], INDEX['u_l_cmd']]] for s in change])
+    assert np.all(np.isfinite(u_cmd))
+    assert np.abs(u_cmd).max() < LIMIT, np.abs(u_cmd).max()   # smooth: never saturates
+    u = run['series']['u'][_window(run, _wall(run, 'E'), _wall(run, 'end')), 1]
+    assert np.abs(u).max() <= LIMIT
