@@ -175,6 +175,22 @@ class Monitor:
             message_class(msgtype), topic,
             lambda data: self._on_raw(topic, msgtype, profile, lazy, data), sub_qos, raw=True)
 
+    def start_simulator(self, stop, timeout=30.0):
+        """Call the lockstep simulator's ``~/start`` and wait for the answer."""
+        from std_srvs.srv import Trigger
+        client = self.node.create_client(Trigger, '/plant_simulator/start')
+        deadline = time.monotonic() + timeout
+        while not client.service_is_ready():
+            if stop['count'] or time.monotonic() > deadline:
+                raise RuntimeError('/plant_simulator/start is not available')
+            self.spin(0.05)
+        future = client.call_async(Trigger.Request())
+        while not future.done():
+            if stop['count'] or time.monotonic() > deadline:
+                raise RuntimeError('/plant_simulator/start did not answer')
+            self.spin(0.05)
+        self.node.destroy_client(client)
+
     def matched(self, topics):
         """Return whether every subscription of ``topics`` matched a publisher."""
         return all(self.subscriptions[t].get_publisher_count() > 0 for t in topics)
@@ -297,7 +313,7 @@ def run(config, variant='default', duration=None, lockstep=True, simulator=True,
     duration = scenario.duration if duration is None else float(duration)
     record_npz = output_dir / 'record.npz' if simulator else None
     specs = team_specs(config, variant, simulator, lockstep, duration, record_npz, extra,
-                       visualize)
+                       visualize, wait_for_start=lockstep)
     if not simulator and record is None:
         record = output_dir / 'bag'
     domain_id = free_domain_id() if domain_id is None else int(domain_id)
@@ -342,6 +358,7 @@ def run(config, variant='default', duration=None, lockstep=True, simulator=True,
         _wait_for(monitor, children, [REFERENCE], stop)
         if lockstep:
             monitor.subscribe(CLOCK)
+            monitor.start_simulator(stop)   # every publisher matched: take step 0
         sim = next((c for c in children if c.spec.executable == 'plant_simulator'), None)
         if progress:
             from tqdm import tqdm

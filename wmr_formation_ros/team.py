@@ -104,13 +104,15 @@ def load(config, variant='default', extra=()):
 
 
 def team_specs(config, variant='default', simulator=True, lockstep=False, duration=None,
-               record_path=None, extra=(), visualizer=False):
+               record_path=None, extra=(), visualizer=False, wait_for_start=False):
     """
     Return the ordered :class:`ProcessSpec` list of a team.
 
     ``duration`` (s) ends a simulated run (default: the scenario's ``T_f``);
-    ``record_path`` is the simulator's ``.npz`` record.  Raises ``ValueError`` for
-    lockstep without the simulator (only the simulator can drive ``/clock``).
+    ``record_path`` is the simulator's ``.npz`` record; ``wait_for_start`` makes a
+    lockstep simulator wait for a ``~/start`` call (the bringup calls it once its
+    recorder matched every publisher).  Raises ``ValueError`` for lockstep without
+    the simulator (only the simulator can drive ``/clock``).
     """
     if lockstep and not simulator:
         raise ValueError('lockstep needs the plant simulator (it publishes /clock)')
@@ -123,6 +125,8 @@ def team_specs(config, variant='default', simulator=True, lockstep=False, durati
     if simulator:
         params = [('mode', 'lockstep' if lockstep else 'realtime'),
                   ('duration', float(scenario.duration if duration is None else duration))]
+        if lockstep and wait_for_start:
+            params.append(('autostart', False))
         if record_path:
             params.append(('record_path', str(record_path)))
         specs.append(ProcessSpec('plant_simulator', 'plant_simulator', '', files,

@@ -17,7 +17,8 @@ too, as a motor driver's watchdog must (docs/hardware.md).
   poses measured for step ``k``, waits for one new voltage message per robot (at
   most ``lockstep_timeout`` s, then holds the old ones and warns), advances the
   plant by one period and goes on: the offline loop of :mod:`core.simulation`,
-  across processes.  It starts once every follower is connected.
+  across processes.  It starts once every follower and the leader are connected
+  and, with ``autostart: false``, once ``~/start`` (std_srvs/Trigger) was called.
 
 ``duration`` > 0 ends the run (exit status 0) after that much simulated time;
 ``record_path`` (non-empty) saves a record (:mod:`wmr_formation_ros.ros.record`)
@@ -31,6 +32,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from ..core.simulation import World
@@ -66,6 +68,9 @@ def simulator_specs():
                          ptype=D, default=0.0, bounds=(0.0, BIG), read_only=True),
         'record_path': Spec('.npz file written at the end of the run; empty = no record',
                             ptype=S, default='', read_only=True),
+        'autostart': Spec('lockstep: take step 0 as soon as the team is connected; false = '
+                          'wait for a call of ~/start (e.g. until a recorder is ready)',
+                          ptype=Parameter.Type.BOOL, default=True, read_only=True),
         'lockstep_timeout': Spec('s of wall time to wait for the voltages of a step',
                                  ptype=D, default=5.0, bounds=(0.0, BIG)),
         'command_timeout': Spec('s without a voltage command after which a robot brakes '
@@ -134,6 +139,8 @@ class PlantSimulator(FormationNode):
             self.steps = int(round(self.duration * 1e9 / self.period_ns))
             self.clock_pub = self.create_publisher(ClockMsg, '/clock', qos.CLOCK_PUB)
             self.started = False
+            self.start_requested = bool(self.params.view['autostart'])
+            self.create_service(Trigger, '~/start', self._on_start)
             self.create_timer(0.02, self._watch, clock=self.steady)
         else:
             self.t0_ns = None
@@ -177,14 +184,22 @@ class PlantSimulator(FormationNode):
 
     # -- lockstep -----------------------------------------------------------
     def _connected(self):
-        """Return whether every follower and a /clock listener are matched."""
+        """Return whether every follower, a /clock listener and the leader are matched."""
         return (all(p.get_subscription_count() > 0 for p in self.pose_pubs)
                 and all(s.get_publisher_count() > 0 for s in self.voltage_subs)
-                and self.clock_pub.get_subscription_count() > 0)
+                and self.clock_pub.get_subscription_count() > 0
+                and self.count_publishers('/leader/reference') > 0)
+
+    def _on_start(self, _request, response):
+        """``~/start``: allow the lockstep run to take step 0 once the team is connected."""
+        response.success = not self.started
+        response.message = 'already running' if self.started else 'starting when connected'
+        self.start_requested = True
+        return response
 
     def _watch(self):
         if not self.started:
-            if self._connected():
+            if self.start_requested and self._connected():
                 self.started = True
                 self.get_logger().info('all followers connected, starting lockstep')
                 self._publish_step()
