@@ -38,6 +38,7 @@ setup(
             'virtual_leader = wmr_formation_ros.nodes.virtual_leader:main',
             'follower_controller = '
             'wmr_formation_ros.nodes.follower_controller:main',
+            'follower_team = wmr_formation_ros.nodes.follower_team:main',
             'plant_simulator = wmr_formation_ros.nodes.plant_simulator:main',
             'formation_visualizer = '
             'wmr_formation_ros.nodes.formation_visualizer:main',

@@ -21,7 +21,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 # Explicit paths: linting the repository root would also crawl .venv.
-LINT_PATHS = [str(ROOT / p) for p in ('wmr_formation_ros', 'test', 'setup.py')]
+LINT_PATHS = [str(ROOT / p)
+              for p in ('wmr_formation_ros', 'test', 'benchmarks', 'setup.py')]
 
 
 @pytest.mark.flake8

@@ -20,7 +20,8 @@ from ament_pep257.main import main
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-LINT_PATHS = [str(ROOT / p) for p in ('wmr_formation_ros', 'test', 'setup.py')]
+LINT_PATHS = [str(ROOT / p)
+              for p in ('wmr_formation_ros', 'test', 'benchmarks', 'setup.py')]
 
 
 @pytest.mark.linter

@@ -103,6 +103,10 @@ def test_realtime_scenario_1_converges(team):
     last = t >= t[-1] - LAST
     assert np.all(np.isfinite(error[last]))
     assert error[last].max() < ERROR_BOUND, error[last].max(axis=0)
-    assert error[0].min() > 1.0   # it did have to converge
+    # it did have to converge: the first step with a leader reference (the simulator's
+    # reference subscription can match the leader a few s late: DDS discovery)
+    first = int(np.argmax(np.all(np.isfinite(error), axis=1)))
+    assert first < len(t) // 2
+    assert error[first].min() > 1.0
     assert np.abs(series['u']).max() <= VOLTAGE_LIMIT
     assert np.abs(series['u']).max() > 1.0   # the followers did drive

@@ -11,6 +11,11 @@ rclpy node that
   reference);
 * with ``--record DIR`` writes every contract topic as received (serialized CDR,
   receive time as timestamp) into a rosbag2 MCAP bag (:class:`bag.BagWriter`).
+  Without recording it subscribes only to what the progress display needs
+  (nothing with ``--no-progress``; it then waits for the team through the ROS
+  graph), and passively: depth 1, never dispatched by the executor, the newest
+  sample is taken when the progress is shown (four times a second), so the
+  monitor costs the team almost no CPU.
 
 At the end (the simulator reached ``duration``, the wall-clock ``duration`` passed
 without simulator, or Ctrl-C) every child gets SIGINT (followers publish zero
@@ -38,7 +43,7 @@ from .bag import read_series, team_info
 from .core.formation import output
 from .core.metrics import compute_metrics
 from .results import format_summary, save_run
-from .team import load, team_specs, VISUALIZER
+from .team import load, replicated_file, team_specs, VISUALIZER
 
 DOMAIN_RANGE = (1, 101)
 STOP_TIMEOUT = 8.0     # s between SIGINT and SIGTERM, and between SIGTERM and SIGKILL
@@ -120,7 +125,8 @@ def _qos_dict(profile):
 class Monitor:
     """The bringup's rclpy node: progress from the topics, optional bag recording."""
 
-    def __init__(self, domain_id, robots, rho, theta, simulator, lockstep, bag=None):
+    def __init__(self, domain_id, robots, rho, theta, simulator, lockstep, bag=None,
+                 progress=True):
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import QoSProfile
@@ -134,6 +140,10 @@ class Monitor:
         self.node = rclpy.create_node('formation_bringup', context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
+        # without a bag, subscriptions live on a node no executor spins (taken on demand)
+        self.passive = None if bag is not None else rclpy.create_node(
+            'formation_bringup_progress', context=self.context,
+            enable_rosout=False, start_parameter_services=False)
         self.robots, self.rho, self.theta = list(robots), np.asarray(rho), np.asarray(theta)
         self.bag = bag
         self.source = 'ground_truth' if simulator else 'pose'
@@ -156,6 +166,11 @@ class Monitor:
         topics[DIAGNOSTICS] = (TYPES[DIAGNOSTICS], offered[DIAGNOSTICS], True)
         self.topics = topics
         self.subscriptions = {}
+        if self.passive is not None:   # only what status() reads, if anything
+            self.wanted = {REFERENCE} | {f'/{r}/{self.source}' for r in self.robots} \
+                if progress else set()
+        else:
+            self.wanted = set(topics)
         for topic in topics:
             if topic != CLOCK:
                 self.subscribe(topic)
@@ -163,12 +178,20 @@ class Monitor:
     def subscribe(self, topic):
         """Subscribe (raw: serialized CDR) to one of the recorded topics."""
         from rclpy.qos import DurabilityPolicy, QoSProfile
+        if topic not in self.wanted:
+            return
         msgtype, profile, lazy = self.topics[topic]
         latched = profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
         # deep reader history: a busy recorder must not overwrite unread samples
         sub_qos = QoSProfile(depth=1000, reliability=profile.reliability,
                              durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
                                          else DurabilityPolicy.VOLATILE))
+        if self.passive is not None:
+            self.subscriptions[topic] = self.passive.create_subscription(
+                message_class(msgtype), topic, lambda _data: None, QoSProfile(
+                    depth=1, reliability=profile.reliability, durability=sub_qos.durability),
+                raw=True)
+            return
         if self.bag is not None and not lazy:
             self.bag.add(topic, msgtype, _qos_dict(profile))
         self.subscriptions[topic] = self.node.create_subscription(
@@ -192,8 +215,9 @@ class Monitor:
         self.node.destroy_client(client)
 
     def matched(self, topics):
-        """Return whether every subscription of ``topics`` matched a publisher."""
-        return all(self.subscriptions[t].get_publisher_count() > 0 for t in topics)
+        """Return whether every topic of ``topics`` has a (matched) publisher."""
+        return all(self.subscriptions[t].get_publisher_count() > 0 if t in self.subscriptions
+                   else self.node.count_publishers(t) > 0 for t in topics)
 
     def _on_raw(self, topic, msgtype, profile, lazy, data):
         if self.bag is not None:
@@ -211,8 +235,21 @@ class Monitor:
             if time.monotonic() >= deadline:
                 return
 
+    def _take_newest(self):
+        """Passive subscriptions: take the newest sample of each into ``latest``."""
+        if self.passive is None:
+            return
+        for topic, sub in self.subscriptions.items():
+            with sub.handle:
+                while True:
+                    taken = sub.handle.take_message(sub.msg_type, True)
+                    if taken is None:
+                        break
+                    self.latest[topic] = taken[0]
+
     def status(self):
         """Return ``(simulated seconds, max ||e_i||)`` from the newest messages, or None."""
+        self._take_newest()
         from geometry_msgs.msg import PoseStamped
         from nav_msgs.msg import Odometry
         from trajectory_msgs.msg import MultiDOFJointTrajectory
@@ -244,6 +281,8 @@ class Monitor:
     def close(self):
         """Destroy the node and shut its context down."""
         self.executor.shutdown()
+        if self.passive is not None:
+            self.passive.destroy_node()
         self.node.destroy_node()
         self.rclpy.try_shutdown(context=self.context)
 
@@ -300,24 +339,39 @@ def _merge_controller_state(series, extra):
 
 def run(config, variant='default', duration=None, lockstep=True, simulator=True,
         record=None, output_dir='results/run', domain_id=None, extra=(), visualize=False,
-        progress=True, stream=sys.stdout):
-    """Bring the team up, run, stop, write the results; return the exit status."""
+        progress=True, stream=sys.stdout, followers=None, followers_per_process=1,
+        executor=None):
+    """
+    Bring the team up, run, stop, write the results; return the exit status.
+
+    ``followers`` grows the team (:func:`team.replicated_file`, written into
+    ``output_dir``); ``followers_per_process`` hosts that many followers per
+    ``follower_team`` process; ``executor`` (``events`` | ``single``) sets the
+    nodes' ``WMR_FORMATION_EXECUTOR``.
+    """
     from .ros.record import load_series as load_record
     output_dir = Path(output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
     log_dir = output_dir / 'logs'
     log_dir.mkdir(exist_ok=True)
+    extra = list(extra)
+    if followers:
+        extra.append(str(replicated_file(config, followers, output_dir /
+                                         f'team_{int(followers)}.yaml', variant, extra)))
     files, scenario = load(config, variant, extra)
     robots = scenario.robots
     rho, theta = scenario.formation()
     duration = scenario.duration if duration is None else float(duration)
     record_npz = output_dir / 'record.npz' if simulator else None
     specs = team_specs(config, variant, simulator, lockstep, duration, record_npz, extra,
-                       visualize, wait_for_start=lockstep)
+                       visualize, wait_for_start=lockstep,
+                       followers_per_process=followers_per_process)
     if not simulator and record is None:
         record = output_dir / 'bag'
     domain_id = free_domain_id() if domain_id is None else int(domain_id)
     env = child_env(domain_id, log_dir / 'ros')
+    if executor is not None:
+        env['WMR_FORMATION_EXECUTOR'] = executor   # ros.runtime.EXECUTOR_ENV
     os.environ.update({k: env[k] for k in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE',
                                            'ROS_LOG_DIR', 'AMENT_PREFIX_PATH')})
     os.environ.pop('ROS_LOCALHOST_ONLY', None)
@@ -342,7 +396,7 @@ def run(config, variant='default', duration=None, lockstep=True, simulator=True,
     failed = []
     start = time.perf_counter()
     try:
-        monitor = Monitor(domain_id, robots, rho, theta, simulator, lockstep, bag)
+        monitor = Monitor(domain_id, robots, rho, theta, simulator, lockstep, bag, progress)
         # Start order closes the recorder's start-up races.  The lockstep simulator
         # steps only once a /clock listener exists, and the only one is the leader
         # (the followers do not use sim time): the simulator and the followers start
@@ -351,7 +405,7 @@ def run(config, variant='default', duration=None, lockstep=True, simulator=True,
         last = [s for s in specs if s.executable in ('virtual_leader', VISUALIZER)]
         first = [s for s in specs if s not in last]
         children = [Child(spec, env, log_dir) for spec in first]
-        _wait_for(monitor, children, [t for t in monitor.subscriptions if t.endswith(
+        _wait_for(monitor, children, [t for t in monitor.topics if t.endswith(
             ('/wheel_voltages', '/ground_truth') if simulator else ('/wheel_voltages',))],
             stop)
         children += [Child(spec, env, log_dir) for spec in last]

@@ -135,7 +135,8 @@ def cmd_run(args):
     return run(args.config, args.variant, args.duration, lockstep=lockstep,
                simulator=not args.no_simulator, record=args.record, output_dir=args.output,
                domain_id=args.domain_id, extra=args.params_file, visualize=args.visualize,
-               progress=not args.no_progress)
+               progress=not args.no_progress, followers=args.followers,
+               followers_per_process=args.followers_per_process, executor=args.executor)
 
 
 def cmd_plot(args):
@@ -226,6 +227,14 @@ def build_parser():
     p.add_argument('--visualize', action='store_true',
                    help='also start formation_visualizer (/formation/markers)')
     p.add_argument('--no-progress', action='store_true')
+    p.add_argument('--followers', type=int, metavar='N',
+                   help="grow the team to N followers (copies of the scenario's, 2 m apart)")
+    p.add_argument('--followers-per-process', type=int, default=1, metavar='K',
+                   help='host K follower nodes per follower_team process (default 1: '
+                   'one follower_controller process each)')
+    p.add_argument('--executor', choices=('events', 'single'),
+                   help='rclpy executor of the nodes (default events; '
+                   '$WMR_FORMATION_EXECUTOR)')
     p.set_defaults(func=cmd_run)
     p = sub.add_parser('plot', help='Fig. 5-style figures of a bag or a result directory')
     p.add_argument('source', metavar='BAG_OR_RESULT_DIR')

@@ -15,7 +15,10 @@ scenario ``1``/``2``/``3``, a scenario name or a scenario parameter file, in the
   plant once per control period after every follower answered; the leader and the
   followers run with ``lockstep:=true`` and the leader also with ``use_sim_time:=true``
   (the followers use the pose stamps, not their clock, so the leader is the
-  simulator's only ``/clock`` listener and starting it last starts the run).
+  simulator's only ``/clock`` listener and starting it last starts the run);
+* ``followers_per_process`` > 1: the followers run in ``follower_team`` processes
+  of that many follower nodes each (one executor per process) instead of one
+  ``follower_controller`` process each.
 """
 
 from dataclasses import dataclass, field
@@ -27,6 +30,7 @@ from .core.simulation import Scenario
 
 PACKAGE = 'wmr_formation_ros'
 VISUALIZER = 'formation_visualizer'
+TEAM = 'follower_team'
 
 
 @dataclass(frozen=True)
@@ -38,15 +42,21 @@ class ProcessSpec:
     namespace: str = ''
     params_files: tuple = ()
     parameters: tuple = field(default_factory=tuple)   # ((name, value), ...), applied last
+    arguments: tuple = ()   # non-ROS arguments (the robots of a follower_team)
 
     @property
     def fqn(self):
         """Fully qualified node name, e.g. ``/follower_1/follower_controller``."""
         return f'{self.namespace}/{self.name}'
 
+    @property
+    def hosts_several_nodes(self):
+        """Whether the process runs several nodes (no ``__node`` remap then)."""
+        return self.executable == TEAM
+
     def ros_args(self):
         """Arguments after ``--ros-args``: remaps, parameter files, then ``-p`` overrides."""
-        args = ['-r', f'__node:={self.name}']
+        args = [] if self.hosts_several_nodes else ['-r', f'__node:={self.name}']
         if self.namespace:
             args += ['-r', f'__ns:={self.namespace}']
         for path in self.params_files:
@@ -58,7 +68,7 @@ class ProcessSpec:
     def command(self, python=None):
         """Command line that runs this node as a module of the installed package."""
         return [python or sys.executable, '-m', f'{PACKAGE}.nodes.{self.executable}',
-                '--ros-args', *self.ros_args()]
+                *self.arguments, '--ros-args', *self.ros_args()]
 
 
 def format_value(value):
@@ -82,6 +92,10 @@ def launch_node_kwargs(spec):
                            for name, value in spec.parameters})
     kwargs = {'package': PACKAGE, 'executable': spec.executable, 'name': spec.name,
               'parameters': parameters, 'output': 'screen'}
+    if spec.hosts_several_nodes:
+        del kwargs['name']   # launch_ros would remap every node of the process
+    if spec.arguments:
+        kwargs['arguments'] = list(spec.arguments)
     if spec.namespace:
         kwargs['namespace'] = spec.namespace
     return kwargs
@@ -103,8 +117,46 @@ def load(config, variant='default', extra=()):
     return files, Scenario(files)
 
 
+def _nest(flat):
+    """Dotted parameter names back into nested mappings (a ROS 2 parameter file body)."""
+    tree = {}
+    for name, value in flat.items():
+        *parents, leaf = name.split('.')
+        node = tree
+        for part in parents:
+            node = node.setdefault(part, {})
+        node[leaf] = value
+    return tree
+
+
+def replicated_file(config, n_robots, path, variant='default', extra=()):
+    """
+    Write a parameter file that grows the team of ``config`` to ``n_robots`` followers.
+
+    Loaded after the configuration's files it sets ``robots``, every initial pose and
+    every formation vector as :meth:`Scenario.replicated` does (follower ``j`` copies
+    follower ``j mod N``, shifted by 2 m per copy).  Returns ``path``.
+    """
+    import yaml
+    from .core.simulation import follower_node, SIMULATOR_NODE
+    _files, scenario = load(config, variant, extra)
+    team = scenario.replicated(int(n_robots))
+    sim = {k: v for k, v in team.merged.get(SIMULATOR_NODE, {}).items()
+           if k.startswith('initial_poses.')}
+    document = {'/**': {'ros__parameters': {'robots': list(team.robots)}},
+                SIMULATOR_NODE: {'ros__parameters': _nest(sim)}}
+    for robot in team.robots:
+        section = {k: v for k, v in team.merged.get(follower_node(robot), {}).items()
+                   if k.startswith('formation.')}
+        document[follower_node(robot)] = {'ros__parameters': _nest(section)}
+    with open(path, 'w') as stream:
+        yaml.safe_dump(document, stream, sort_keys=False)
+    return path
+
+
 def team_specs(config, variant='default', simulator=True, lockstep=False, duration=None,
-               record_path=None, extra=(), visualizer=False, wait_for_start=False):
+               record_path=None, extra=(), visualizer=False, wait_for_start=False,
+               followers_per_process=1):
     """
     Return the ordered :class:`ProcessSpec` list of a team.
 
@@ -133,9 +185,18 @@ def team_specs(config, variant='default', simulator=True, lockstep=False, durati
                                  tuple(params)))
     specs.append(ProcessSpec('virtual_leader', 'virtual_leader', '', files,
                              (('use_sim_time', True),) + stepped if lockstep else ()))
-    for robot in scenario.robots:
-        specs.append(ProcessSpec('follower_controller', 'follower_controller', f'/{robot}',
-                                 files, stepped))
+    per = int(followers_per_process)
+    if per < 1:
+        raise ValueError(f'followers_per_process must be >= 1, not {per}')
+    if per == 1:
+        for robot in scenario.robots:
+            specs.append(ProcessSpec('follower_controller', 'follower_controller',
+                                     f'/{robot}', files, stepped))
+    else:
+        robots = scenario.robots
+        for j in range(0, len(robots), per):
+            specs.append(ProcessSpec(TEAM, f'{TEAM}_{j // per + 1}', '', files, stepped,
+                                     tuple(robots[j:j + per])))
     if visualizer:
         rho, theta = scenario.formation()
         specs.append(ProcessSpec(VISUALIZER, VISUALIZER, '', files, (

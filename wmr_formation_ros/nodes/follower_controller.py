@@ -14,6 +14,9 @@ trusted (:mod:`wmr_formation_ros.ros.validation`) is answered with zero voltages
 and a warning once per burst; a watchdog on the node clock at twice the control
 rate publishes zero voltages once no pose arrived for ``pose_timeout`` (or no
 reference for ``reference_timeout``) and keeps them at zero until data returns.
+While data flows the watchdog sleeps until the earliest possible time-out (at
+most ``WATCHDOG_MAX_S``) instead of waking at twice the control rate: a node
+wake-up costs more CPU than its work on a small machine (BENCHMARKS.md).
 After such a gap the observer restarts on the current measurement.  A runtime
 change of ``formation.rho``/``formation.theta`` is applied smoothly over
 ``formation.transition_time`` (:mod:`wmr_formation_ros.core.formation_schedule`).
@@ -24,6 +27,7 @@ deterministic (re-sent identical poses are ignored, there is no watchdog: the
 simulator waits); otherwise the newest reference is extrapolated to the pose stamp.
 """
 
+from array import array
 from collections import deque
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -52,6 +56,7 @@ from ..ros.runtime import error_message, FormationNode, main_for
 NAME = 'follower_controller'
 THROTTLE_S = 5.0   # a continuing burst of rejections is reported again after this long
 DIAGNOSTICS_PERIOD_S = 1.0
+WATCHDOG_MAX_S = 0.1   # longest watchdog sleep while poses and references arrive
 D, B = Parameter.Type.DOUBLE, Parameter.Type.BOOL
 FORMATION_KEYS = ('formation.rho', 'formation.theta')
 
@@ -102,8 +107,8 @@ def build(view, rho, theta):
 class FollowerController(FormationNode):
     """ROS wrapper of one follower's formation controller."""
 
-    def __init__(self):
-        super().__init__(NAME)
+    def __init__(self, namespace=None):
+        super().__init__(NAME, **({} if namespace is None else {'namespace': namespace}))
         self.params = ParameterSet(self, follower_specs())
         view = self.params.view
         self.world_frame = view['world_frame']
@@ -138,8 +143,10 @@ class FollowerController(FormationNode):
         self.create_subscription(PoseStamped, 'pose', self._on_pose, qos.POSE)
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
+        self.watchdog = None
         if not self.lockstep:
-            self.create_timer(0.5 * view['control_period'], self._watchdog)
+            self.watchdog = self.create_timer(0.5 * view['control_period'], self._watchdog)
+            self.watchdog_ns = self.period_ns // 2
         self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics, clock=self.steady)
         self.get_logger().info(
             f'{self.controller.name} controller, rho={rho} theta={theta}, '
@@ -261,6 +268,22 @@ class FollowerController(FormationNode):
         if reason is not None and (
                 self.last_pub is None or now - self.last_pub >= self.period_ns * 3 // 4):
             self.publish_zero()
+        self._rearm_watchdog(now, reason is not None)
+
+    def _rearm_watchdog(self, now, failing):
+        """Next watchdog call: each half period while failing, else at the next deadline."""
+        fast = self.period_ns // 2
+        if failing:
+            period = fast
+        else:
+            deadline = min(self.last_pose_rx, self.last_accept_rx) + self.pose_timeout_ns
+            deadline = min(deadline, self.last_ref_rx + self.reference_timeout_ns)
+            period = min(max(deadline - now + 1_000_000, fast), int(WATCHDOG_MAX_S * 1e9))
+        if period != self.watchdog_ns:
+            self.watchdog_ns = period
+            with self.watchdog.handle:
+                self.watchdog.handle.change_timer_period(period)
+            self.watchdog.reset()
 
     # -- inputs -------------------------------------------------------------
     def _on_reference(self, msg):
@@ -380,7 +403,8 @@ class FollowerController(FormationNode):
         else:
             row = pack_state(to_s(stamp), out)
             self.last_values = unpack_state(row)
-        self.state_pub.publish(Float64MultiArray(data=[float(v) for v in row]))
+        if self.state_pub.get_subscription_count():   # skip the work if unread
+            self.state_pub.publish(Float64MultiArray(data=array('d', row)))
 
     def _publish_diagnostics(self):
         state, message = self.state

@@ -22,8 +22,20 @@ too, as a motor driver's watchdog must (docs/hardware.md).
 
 ``duration`` > 0 ends the run (exit status 0) after that much simulated time;
 ``record_path`` (non-empty) saves a record (:mod:`wmr_formation_ros.ros.record`)
-at the end or on SIGINT/SIGTERM.
+at the end or on SIGINT/SIGTERM.  A lockstep run logs its speed at the end
+(steps, wall time, simulated seconds per wall second).
+
+``stats_path`` (non-empty, realtime mode) writes timing statistics as JSON at the
+end (benchmarks/, BENCHMARKS.md): per robot the loop latency of every control
+period, from just before its pose is published to the first voltage message
+received from it after that (steady clock), and the **missed control periods**:
+periods in which no voltage message of the robot arrived before the next pose
+was published; plus the actual tick periods.  Counting starts ``stats_skip`` s
+after every robot answered once (discovery is over).
 """
+
+import json
+import time
 
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
@@ -76,6 +88,12 @@ def simulator_specs():
         'command_timeout': Spec('s without a voltage command after which a robot brakes '
                                 '(realtime mode; > 0)', ptype=D, default=COMMAND_TIMEOUT,
                                 bounds=(0.0, BIG), read_only=True),
+        'stats_path': Spec('realtime: JSON file of loop latencies and missed control periods '
+                           'written at the end; empty = none', ptype=S, default='',
+                           read_only=True),
+        'stats_skip': Spec('s left out of the statistics after every robot answered once',
+                           ptype=D,
+                           default=2.0, bounds=(0.0, BIG), read_only=True),
     })
     return specs
 
@@ -107,6 +125,9 @@ class PlantSimulator(FormationNode):
             raise ValueError("parameter 'command_timeout' must be positive, "
                              f"got {view['command_timeout']}")
         self.world = World(view, np.array(poses))
+        if view['mode'] == 'lockstep':   # load the plant kernel now, not in step 0 (throwaway)
+            World(view, np.array(poses)).advance(np.zeros((len(poses), 2)),
+                                                 view['control_period'])
         self.limit = float(view['voltage_limit'])
         self.command_timeout_ns = to_ns(view['command_timeout'])
         self.frame = view['world_frame']
@@ -132,6 +153,9 @@ class PlantSimulator(FormationNode):
             self.create_subscription(MultiDOFJointTrajectory, '/leader/reference',
                                      self._on_reference, qos.REFERENCE_SUB)
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.stats = _LoopStats(n, view['stats_skip']) \
+            if view['stats_path'] and self.mode == 'realtime' else None
+        self.wall_start = None
         self.k = 0
         self.awaiting = set()
         self.deadline = None
@@ -155,6 +179,8 @@ class PlantSimulator(FormationNode):
             self.last_command_ns[i] = self.get_clock().now().nanoseconds
             self.braking[i] = False
             self.logs[i].accept()
+            if self.stats is not None:
+                self.stats.answer(i)
         except ValueError as exc:
             if self.logs[i].reject(self.steady.now().nanoseconds):
                 self.get_logger().warning(f'{self.robots[i]}: {exc}; braking (zero voltages)')
@@ -176,10 +202,14 @@ class PlantSimulator(FormationNode):
         """Measure and publish every robot's pose and ground truth; return measured."""
         measured = self.world.measure()
         p, v = self.world.plant.p, self.world.plant.v
+        stats = self.stats
         for i, robot in enumerate(self.robots):
+            if stats is not None:
+                stats.published(i)
             self.pose_pubs[i].publish(pose_to_msg(measured[i], stamp_ns, self.frame))
-            self.truth_pubs[i].publish(odometry_msg(p[i], v[i], stamp_ns, self.frame,
-                                                    f'{robot}/base_link'))
+            if self.truth_pubs[i].get_subscription_count():   # skip the work if unread
+                self.truth_pubs[i].publish(odometry_msg(p[i], v[i], stamp_ns, self.frame,
+                                                        f'{robot}/base_link'))
         return measured
 
     # -- lockstep -----------------------------------------------------------
@@ -202,6 +232,7 @@ class PlantSimulator(FormationNode):
             if self.start_requested and self._connected():
                 self.started = True
                 self.get_logger().info('all followers connected, starting lockstep')
+                self.wall_start = time.perf_counter()
                 self._publish_step()
             return
         now = self.steady.now().nanoseconds
@@ -239,6 +270,7 @@ class PlantSimulator(FormationNode):
         self.k += 1
         if self.steps and self.k >= self.steps:
             self.get_logger().info(f'duration {self.duration} s reached')
+            self._log_speed()
             self.finish(0)
             return
         self._publish_step()
@@ -255,7 +287,19 @@ class PlantSimulator(FormationNode):
                     f'{self.robots[i]}: no voltage command for {to_s(now - last):.3f} s '
                     f"(command_timeout {self.params.view['command_timeout']} s); braking")
 
+    def _log_speed(self):
+        """Log the lockstep speed (steps, wall time, simulated s per wall s)."""
+        if self.wall_start is None or not self.k:
+            return
+        wall = time.perf_counter() - self.wall_start
+        sim = self.k * self.period_ns * 1e-9
+        self.get_logger().info(
+            f'lockstep speed: {self.k} steps ({sim:.2f} s simulated) in {wall:.3f} s wall, '
+            f'{wall / self.k * 1e3:.3f} ms per step, {sim / wall:.2f} x real time')
+
     def _on_realtime_tick(self):
+        if self.stats is not None:
+            self.stats.tick()
         now = self.get_clock().now().nanoseconds
         self._command_watchdog(now)
         if self.t0_ns is None:
@@ -275,11 +319,70 @@ class PlantSimulator(FormationNode):
         self.measured = self._publish(now)
 
     def on_exit(self):
-        """Write the record, if one was asked for."""
+        """Write the record and the statistics, if asked for."""
+        if self.stats is not None:
+            self.stats.save(self.params.view['stats_path'], self.robots)
         if self.recorder is not None:
             self.recorder.save(self.record_path)
             self.get_logger().info(f'record of {len(self.recorder.rows)} steps written to '
                                    f'{self.record_path}')
+
+
+class _LoopStats:
+    """Realtime loop latency and missed control periods per robot (``stats_path``)."""
+
+    def __init__(self, n, skip_s):
+        self.start = None               # steady ns when every robot had answered once
+        self.seen = set()
+        self.skip_ns = int(skip_s * 1e9)
+        self.sent = [None] * n          # steady ns of robot i's newest pose publication
+        self.answered = [True] * n      # a voltage arrived since that publication
+        self.latency = [[] for _ in range(n)]
+        self.missed = [0] * n
+        self.periods = 0
+        self.ticks = []
+
+    def _counting(self, now):
+        return self.start is not None and now - self.start >= self.skip_ns
+
+    def tick(self):
+        """Close the previous control period of every robot (a new one starts)."""
+        now = time.monotonic_ns()
+        if self._counting(now):
+            if self.sent[0] is not None:
+                self.periods += 1
+                for i, ok in enumerate(self.answered):
+                    if not ok:
+                        self.missed[i] += 1
+            self.ticks.append(now)
+
+    def published(self, i):
+        """Note that robot ``i``'s pose is about to be published."""
+        self.sent[i] = time.monotonic_ns()
+        self.answered[i] = False
+
+    def answer(self, i):
+        """Count a valid voltage message of robot ``i`` (the first after its pose)."""
+        if self.answered[i] or self.sent[i] is None:
+            return
+        now = time.monotonic_ns()
+        self.answered[i] = True
+        if self.start is None:
+            self.seen.add(i)
+            if len(self.seen) == len(self.answered):
+                self.start = now
+        if self._counting(self.sent[i]):
+            self.latency[i].append(now - self.sent[i])
+
+    def save(self, path, robots):
+        """Write the statistics as JSON (latencies in microseconds)."""
+        data = {'robots': list(robots), 'periods': self.periods,
+                'missed': dict(zip(robots, self.missed)),
+                'latency_us': {r: [x / 1e3 for x in lat] for r, lat in
+                               zip(robots, self.latency)},
+                'tick_period_us': [(b - a) / 1e3 for a, b in zip(self.ticks, self.ticks[1:])]}
+        with open(path, 'w') as stream:
+            json.dump(data, stream)
 
 
 def main(args=None):

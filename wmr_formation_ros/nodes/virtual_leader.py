@@ -8,19 +8,24 @@ The trajectory is :func:`wmr_formation_ros.core.leader.build_leader` of the node
   node clock, ``t`` = time since ``~/start`` excluding paused time.  Before the
   start, while paused and after ``~/reset`` (which rewinds to ``t = 0`` and
   pauses) the reference holds still: its velocity and acceleration are zero.
-* Lockstep (``lockstep: true``, requires ``use_sim_time: true``): exactly one
-  reference per received ``/clock`` tick, stamped with and evaluated at the
-  clock time, exactly as the offline loop of :mod:`core.simulation`.
+* Lockstep (``lockstep: true``, requires ``use_sim_time: true``): on the ``/clock``
+  tick ``t_k`` the leader publishes ``reference(t_{k+1})`` stamped ``t_{k+1}``
+  (``t_{k+1} = t_k + control_period``; the first tick also ``reference(t_k)``),
+  evaluated at its stamp exactly as the offline loop of :mod:`core.simulation`.
+  Publishing one period ahead takes the leader off the critical path of a
+  step: a follower already holds ``reference(t_{k+1})`` when pose ``k+1``
+  arrives (it waits for a reference stamped at or after the pose).
 """
 
 import numpy as np
 from rclpy.parameter import Parameter
+from rclpy.time import Time
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from ..core.leader import build_leader, LEADERS, Reference
-from ..core.timing import to_s
+from ..core.timing import to_ns, to_s
 from ..ros import qos
 from ..ros.conversions import reference_to_msg, time_to_ns
 from ..ros.parameters import BIG, ParameterSet, shipped_specs, Spec
@@ -56,7 +61,8 @@ LEADER_KEYS = {
 
 def leader_specs():
     """Parameters every leader declares (the type-specific ones come later)."""
-    specs = shipped_specs('robot', 'plant.dt', 'plant.integrator', read_only=True)
+    specs = shipped_specs('robot', 'plant.dt', 'plant.integrator', 'control_period',
+                          read_only=True)
     specs.update({
         'world_frame': Spec('frame_id of the published reference', read_only=True),
         'leader.type': Spec(f'trajectory type: {" | ".join(LEADERS)}', ptype=S, required=True,
@@ -96,17 +102,22 @@ class VirtualLeader(FormationNode):
         self.world_frame = view['world_frame']
         self.lockstep = bool(view['lockstep'])
         self.leader = build_leader(view)
+        if self.lockstep:   # load the plant kernel now, not in the first step (throwaway)
+            build_leader(view).reference(2.0 * view['control_period'])
         self.pub = self.create_publisher(MultiDOFJointTrajectory, '/leader/reference',
                                          qos.REFERENCE_PUB)
         self.offset_ns = 0            # leader time accumulated before the last (re)start
         self.resume_ns = None         # node time of the last start; None = not running
         self.last_clock_ns = None
+        self.published_ns = None      # lockstep: stamp of the newest published reference
+        self.period_ns = to_ns(view['control_period'])
         for service, callback in (('~/start', self._start), ('~/pause', self._pause),
                                   ('~/reset', self._reset)):
             self.create_service(Trigger, service, callback)
         if self.lockstep:
             if not self.get_parameter('use_sim_time').value:
                 raise ValueError("parameter 'lockstep' requires use_sim_time:=true")
+            self._drop_time_source_subscription()
             self.create_subscription(ClockMsg, '/clock', self._on_clock, qos.CLOCK_SUB)
         else:
             if view['autostart']:
@@ -117,6 +128,18 @@ class VirtualLeader(FormationNode):
 
     def _now(self):
         return self.get_clock().now().nanoseconds
+
+    def _drop_time_source_subscription(self):
+        """
+        Let the lockstep ``/clock`` subscription also drive the node clock.
+
+        With ``use_sim_time`` rclpy's time source subscribes ``/clock`` itself: a
+        second delivery and callback of every tick.  The leader's own (reliable,
+        latched) subscription sets the clock instead (:meth:`_on_clock`).
+        """
+        for sub in list(self.subscriptions):
+            if sub.topic_name == '/clock':
+                self.destroy_subscription(sub)
 
     def _leader_time(self, now):
         if self.resume_ns is None:
@@ -131,10 +154,20 @@ class VirtualLeader(FormationNode):
         self.pub.publish(reference_to_msg(ref, now, self.world_frame))
 
     def _on_clock(self, msg):
+        self.get_clock().set_ros_time_override(Time.from_msg(msg.clock))
         stamp = time_to_ns(msg.clock)
         if self.last_clock_ns is not None and stamp <= self.last_clock_ns:
             return
         self.last_clock_ns = stamp
+        if self.published_ns is None or self.published_ns < stamp:
+            self._publish_at(stamp)   # first tick (or a clock jump): t_k itself
+        self._publish_at(stamp + self.period_ns)
+
+    def _publish_at(self, stamp):
+        """Lockstep: publish ``reference(stamp)`` stamped ``stamp`` (once per stamp)."""
+        if self.published_ns is not None and stamp <= self.published_ns:
+            return
+        self.published_ns = stamp
         self.pub.publish(reference_to_msg(self.leader.reference(to_s(stamp)), stamp,
                                           self.world_frame))
 

@@ -8,8 +8,15 @@ and turns configuration errors raised by ``rclpy.init`` (an unparsable parameter
 file) or while constructing the node (core builders
 raise ``ValueError``/``KeyError`` naming the parameter) into a one-line message
 and exit status 2.
+
+The executor is rclpy's C++ ``rclpy.experimental.EventsExecutor`` (callbacks are
+dispatched without rebuilding a Python wait set per message, about an order of
+magnitude less CPU per message); ``WMR_FORMATION_EXECUTOR=single`` (environment)
+selects the ``SingleThreadedExecutor`` instead, which is also the fall-back when
+the events executor is not available in the installed rclpy.
 """
 
+import os
 import signal
 import sys
 
@@ -22,6 +29,28 @@ from rclpy.signals import SignalHandlerOptions
 
 CONFIG_ERRORS = (ValueError, KeyError, ParameterException)
 EXIT_CONFIG = 2
+EXECUTOR_ENV = 'WMR_FORMATION_EXECUTOR'
+EXECUTORS = ('events', 'single')
+
+
+def executor_kind():
+    """Executor the nodes use: ``$WMR_FORMATION_EXECUTOR`` (``events`` | ``single``)."""
+    kind = os.environ.get(EXECUTOR_ENV, '').strip().lower() or 'events'
+    if kind not in EXECUTORS:
+        raise ValueError(f'{EXECUTOR_ENV} must be one of {EXECUTORS}, not {kind!r}')
+    return kind
+
+
+def make_executor(context=None, kind=None):
+    """Create the configured executor (``events`` falls back to single-threaded)."""
+    if (kind or executor_kind()) == 'events':
+        try:
+            from rclpy.experimental import EventsExecutor
+        except ImportError:   # an rclpy without the experimental executor
+            pass
+        else:
+            return EventsExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
 
 
 class FormationNode(Node):
@@ -49,7 +78,13 @@ def error_message(exc):
 
 
 def run(factory, args=None, name='node'):
-    """Create the node with ``factory()``, spin until a signal or ``finish``; exit code."""
+    """
+    Create the node(s) with ``factory()``, spin until a signal or ``finish``; exit code.
+
+    ``factory`` returns one node or a list of nodes (several nodes in one process,
+    one executor); the process stops when any of them finishes and exits with the
+    largest exit code.
+    """
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except RCLError as exc:   # e.g. a malformed --params-file
@@ -61,28 +96,34 @@ def run(factory, args=None, name='node'):
         stop['signal'] = signum
 
     previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
-    node = None
+    nodes = []
     try:
         try:
-            node = factory()
+            kind = executor_kind()
+            made = factory()
+            nodes = list(made) if isinstance(made, (list, tuple)) else [made]
         except CONFIG_ERRORS as exc:
             print(f'[{name}] invalid configuration: {error_message(exc)}', file=sys.stderr,
                   flush=True)
             return EXIT_CONFIG
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
+        executor = make_executor(kind=kind)
+        for node in nodes:
+            executor.add_node(node)
         try:
-            while rclpy.ok() and stop['signal'] is None and not node.finished:
+            while rclpy.ok() and stop['signal'] is None \
+                    and not any(node.finished for node in nodes):
                 executor.spin_once(timeout_sec=0.05)
         except ExternalShutdownException:
             pass
-        if stop['signal'] is not None:
-            node.get_logger().info(f'signal {signal.Signals(stop["signal"]).name}, exiting')
-        node.on_exit()
-        executor.remove_node(node)
-        return node.exit_code
+        for node in nodes:
+            if stop['signal'] is not None:
+                node.get_logger().info(f'signal {signal.Signals(stop["signal"]).name}, exiting')
+            node.on_exit()
+        for node in nodes:
+            executor.remove_node(node)
+        return max(node.exit_code for node in nodes) if nodes else 0
     finally:
-        if node is not None:
+        for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()
         for sig, old in previous.items():

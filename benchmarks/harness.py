@@ -1,0 +1,145 @@
+"""
+Shared helpers of the ROS 2 benchmarks: start a team's node processes, read /proc.
+
+Not part of the test suite.  Every benchmark runs its processes on a free ROS
+domain with localhost discovery (as ``wmr-formation run`` does) and stops them
+with SIGINT (then SIGKILL) by process id.
+"""
+
+import os
+from pathlib import Path
+import platform
+import re
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+
+from wmr_formation_ros.bringup import child_env, free_domain_id
+from wmr_formation_ros.core.config import scenario_files
+from wmr_formation_ros.team import replicated_file
+
+CLK_TCK = os.sysconf('SC_CLK_TCK')
+
+
+def machine():
+    """Machine facts: cores, CPU model, load average, kernel, date."""
+    model = ''
+    for line in Path('/proc/cpuinfo').read_text().splitlines():
+        if line.startswith('model name'):
+            model = line.split(':', 1)[1].strip()
+            break
+    return {'nproc': os.cpu_count(), 'cpu': model,
+            'loadavg': Path('/proc/loadavg').read_text().split()[:3],
+            'kernel': platform.release(), 'python': platform.python_version(),
+            'date': time.strftime('%Y-%m-%d %H:%M:%S %Z')}
+
+
+def cpu_seconds(pid):
+    """Return utime + stime of a process (s), from /proc/<pid>/stat."""
+    text = Path(f'/proc/{pid}/stat').read_text()
+    fields = text[text.rindex(')') + 2:].split()
+    return (int(fields[11]) + int(fields[12])) / CLK_TCK
+
+
+def rss_mb(pid):
+    """Resident set size of a process (MiB), from /proc/<pid>/status."""
+    match = re.search(r'VmRSS:\s+(\d+) kB', Path(f'/proc/{pid}/status').read_text())
+    return int(match.group(1)) / 1024.0
+
+
+class Team:
+    """Node processes of one benchmark run (context manager; stops them on exit)."""
+
+    def __init__(self, followers=4, executor='events', workdir=None, scenario=1):
+        self.workdir = Path(workdir or tempfile.mkdtemp(prefix='wmr_bench_'))
+        self.workdir.mkdir(parents=True, exist_ok=True)
+        self.domain = free_domain_id()
+        self.env = child_env(self.domain, self.workdir / 'ros_log')
+        self.env['WMR_FORMATION_EXECUTOR'] = executor
+        extra = []
+        if followers != 4 or scenario != 1:
+            extra.append(str(replicated_file(scenario, followers,
+                                             self.workdir / f'team_{followers}.yaml')))
+        self.files = [str(f) for f in scenario_files(scenario, 'default', extra)]
+        self.robots = [f'follower_{j + 1}' for j in range(followers)]
+        self.procs = {}
+
+    def params(self):
+        """``--params-file`` arguments of the team's configuration."""
+        out = []
+        for path in self.files:
+            out += ['--params-file', path]
+        return out
+
+    def start(self, tag, module, args=(), ros_args=()):
+        """Start ``python -m wmr_formation_ros.nodes.<module>``; output to <tag>.log."""
+        log = open(self.workdir / f'{tag}.log', 'w')
+        proc = subprocess.Popen(
+            [sys.executable, '-m', f'wmr_formation_ros.nodes.{module}', *args, '--ros-args',
+             *self.params(), *ros_args], env=self.env, stdout=log, stderr=subprocess.STDOUT,
+            start_new_session=True)
+        proc.log = log
+        self.procs[tag] = proc
+        return proc
+
+    def start_followers(self, per_process=1, lockstep=False):
+        """Start the followers, ``per_process`` per process; return the tags."""
+        extra = ['-p', 'lockstep:=true'] if lockstep else []
+        tags = []
+        if per_process == 1:
+            for robot in self.robots:
+                self.start(robot, 'follower_controller', (), ['-r', f'__ns:=/{robot}', *extra])
+                tags.append(robot)
+        else:
+            for j in range(0, len(self.robots), per_process):
+                tag = f'follower_team_{j // per_process + 1}'
+                self.start(tag, 'follower_team', self.robots[j:j + per_process], extra)
+                tags.append(tag)
+        return tags
+
+    def log(self, tag):
+        """Return what a process printed so far."""
+        self.procs[tag].log.flush()
+        return (self.workdir / f'{tag}.log').read_text()
+
+    def wait_log(self, tag, text, timeout):
+        """Wait until ``text`` appears in a process's output; False on timeout."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if text in self.log(tag):
+                return True
+            if self.procs[tag].poll() is not None:
+                return text in self.log(tag)
+            time.sleep(0.1)
+        return False
+
+    def stop(self, timeout=10.0):
+        """SIGINT every process, SIGKILL what is left after ``timeout``."""
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGINT)
+        deadline = time.monotonic() + timeout
+        for proc in self.procs.values():
+            try:
+                proc.wait(max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait(5)
+            proc.log.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.stop()
+
+
+def percentile(values, q):
+    """Nearest-rank percentile ``q`` (0..100) of ``values``."""
+    ordered = sorted(values)
+    if not ordered:
+        return float('nan')
+    k = max(0, min(len(ordered) - 1, int(round(q / 100.0 * len(ordered) + 0.5)) - 1))
+    return ordered[k]

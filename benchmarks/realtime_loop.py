@@ -1,0 +1,105 @@
+"""
+Real-time loop at 50 Hz: latency, missed control periods, CPU and memory per node.
+
+    .venv/bin/python benchmarks/realtime_loop.py --followers 4 --duration 60 \
+        [--per-process K] [--executor events|single]
+
+Starts the followers, the leader (real time) and then the plant simulator
+(``mode: realtime``, ``stats_path``).  The simulator measures, per robot and
+control period, the **loop latency** from just before it publishes the robot's
+pose to the first voltage message it receives from that robot afterwards, and
+counts a **missed control period** when no voltage message of the robot
+arrived before the next pose was published (the follower answers every pose
+with exactly one message).  The first ``--skip`` s (discovery burst) are left
+out.  CPU = utime + stime from /proc/<pid>/stat over the measured window, RSS
+from /proc/<pid>/status at its end.  ``--followers`` may list several team sizes
+(the capacity search of BENCHMARKS.md).
+"""
+
+import argparse
+import json
+import statistics
+import sys
+import time
+
+from harness import cpu_seconds, machine, percentile, rss_mb, Team
+
+
+def run_once(n, duration, skip, executor, per_process):
+    """One real-time run; return the figures."""
+    with Team(n, executor) as team:
+        tags = team.start_followers(per_process)
+        team.start('virtual_leader', 'virtual_leader')
+        for tag in tags:
+            team.wait_log(tag, 'controller, rho=', 120)
+        stats = team.workdir / 'stats.json'
+        team.start('plant_simulator', 'plant_simulator', (), [
+            '-p', f'duration:={float(skip + duration + 15.0)}', '-p', f'stats_path:={stats}',
+            '-p', f'stats_skip:={float(skip)}'])
+        team.wait_log('plant_simulator', 'realtime simulation', 60)
+        time.sleep(skip)
+        pids = {tag: proc.pid for tag, proc in team.procs.items()}
+        cpu0 = {tag: cpu_seconds(pid) for tag, pid in pids.items()}
+        t0 = time.monotonic()
+        time.sleep(duration)
+        cpu = {tag: (cpu_seconds(pid) - cpu0[tag]) / (time.monotonic() - t0) * 100.0
+               for tag, pid in pids.items()}
+        rss = {tag: rss_mb(pid) for tag, pid in pids.items()}
+        team.procs['plant_simulator'].wait(30)
+        data = json.loads(stats.read_text())
+    lat = [x for r in data['robots'] for x in data['latency_us'][r]]
+    ticks = data['tick_period_us']
+    per_node = per_process if per_process > 1 else 1
+    follower_cpu = [cpu[t] for t in tags]
+    return {
+        'followers': n, 'per_process': per_process, 'periods': data['periods'],
+        'missed': sum(data['missed'].values()), 'missed_by_robot': data['missed'],
+        'latency_us': {'p50': percentile(lat, 50), 'p99': percentile(lat, 99),
+                       'max': max(lat), 'samples': len(lat)},
+        'tick_period_us': {'p50': percentile(ticks, 50), 'p99': percentile(ticks, 99),
+                           'max': max(ticks)},
+        'cpu_percent': {'follower_process_median': statistics.median(follower_cpu),
+                        'follower_process_max': max(follower_cpu),
+                        'per_follower_node': statistics.median(follower_cpu) / per_node,
+                        'simulator': cpu['plant_simulator'], 'leader': cpu['virtual_leader'],
+                        'total': sum(cpu.values())},
+        'rss_mb': {'follower_process_median': statistics.median(rss[t] for t in tags),
+                   'simulator': rss['plant_simulator'], 'leader': rss['virtual_leader']}}
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    parser.add_argument('--followers', default='4', help='team sizes, comma-separated')
+    parser.add_argument('--duration', type=float, default=60.0, help='measured s')
+    parser.add_argument('--skip', type=float, default=3.0, help='s left out at the start')
+    parser.add_argument('--executor', choices=('events', 'single'), default='events')
+    parser.add_argument('--per-process', type=int, default=1,
+                        help='followers per process (> 1: follower_team); 0 = all in one')
+    parser.add_argument('--json', help='write the figures to this file')
+    args = parser.parse_args()
+    facts = machine()
+    print(f"{facts['date']}, nproc {facts['nproc']}, {facts['cpu']}, load {facts['loadavg']}, "
+          f'executor {args.executor}, {args.duration} s measured after {args.skip} s')
+    print('\n| followers | per process | periods | missed | latency p50 / p99 / max (ms) '
+          '| tick p99 (ms) | CPU % per follower node | sim % | leader % | RSS MB follower '
+          'proc / sim |')
+    print('|---|---|---|---|---|---|---|---|---|---|')
+    out = []
+    for n in (int(x) for x in args.followers.split(',')):
+        per = args.per_process or n
+        r = run_once(n, args.duration, args.skip, args.executor, per)
+        out.append(r)
+        lat, c, m = r['latency_us'], r['cpu_percent'], r['rss_mb']
+        print(f"| {n} | {per} | {r['periods']} | {r['missed']} | {lat['p50'] / 1e3:.2f} / "
+              f"{lat['p99'] / 1e3:.2f} / {lat['max'] / 1e3:.2f} "
+              f"| {r['tick_period_us']['p99'] / 1e3:.1f} | {c['per_follower_node']:.2f} "
+              f"| {c['simulator']:.1f} | {c['leader']:.1f} "
+              f"| {m['follower_process_median']:.0f} / {m['simulator']:.0f} |", flush=True)
+    if args.json:
+        with open(args.json, 'w') as stream:
+            json.dump({'machine': facts, 'args': vars(args), 'runs': out}, stream, indent=2)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

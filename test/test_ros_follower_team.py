@@ -1,0 +1,41 @@
+"""Several followers in one ``follower_team`` process: lockstep equals the offline loop."""
+
+import numpy as np
+import pytest
+from ros_test_utils import params_files, start_node, stop_nodes
+from wmr_formation_ros.core.simulation import Scenario, simulate
+from wmr_formation_ros.ros.record import load_series
+import yaml
+
+DURATION = 2.0
+ROBOTS = ['follower_1', 'follower_2']
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_follower_team_lockstep_matches_offline(ros_env, tmp_path):
+    two = tmp_path / 'two_robots.yaml'
+    two.write_text(yaml.safe_dump({'/**': {'ros__parameters': {'robots': ROBOTS}}}))
+    files = params_files(1) + ['--params-file', str(two)]
+    record = tmp_path / 'team.npz'
+    # no robot arguments: the team node reads the 'robots' parameter of the files
+    team = start_node('follower_team', [*files, '-p', 'lockstep:=true'], ros_env, tmp_path)
+    leader = start_node('virtual_leader', [*files, '-p', 'lockstep:=true',
+                                           '-p', 'use_sim_time:=true'], ros_env, tmp_path)
+    sim = start_node('plant_simulator', [*files, '-p', 'mode:=lockstep',
+                                         '-p', f'duration:={DURATION}',
+                                         '-p', f'record_path:={record}'], ros_env, tmp_path)
+    try:
+        assert sim.wait(40) == 0, (tmp_path / 'plant_simulator.log').read_text()
+    finally:
+        codes = stop_nodes([team, leader, sim])
+    log = (tmp_path / 'follower_team.log').read_text()
+    for robot in ROBOTS:
+        assert f'[{robot}.follower_controller]' in log, log   # one node per robot
+    assert codes[0] == 0, log
+    scenario = Scenario.load(1, overrides={'robots': ROBOTS})
+    offline = simulate(scenario, 'proposed', duration=DURATION)
+    series = load_series(record, *scenario.formation())
+    assert series['t'].shape == offline.series['t'].shape == (100,)
+    np.testing.assert_allclose(series['pose'], offline.series['pose'], atol=1e-6)
+    np.testing.assert_allclose(series['u'], offline.series['u'], atol=1e-6)
