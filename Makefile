@@ -2,7 +2,7 @@
 #
 #   make venv   create .venv (only when requirements/setup files changed)
 #   make test   run the test suite inside .venv
-#   make demo   reproduce the offline results into results/reproduce
+#   make demo   Scenario 1 over ROS 2 (lockstep) + the offline Table II reproduction
 #   make clean  remove .venv, build artefacts and results
 
 SHELL := /bin/bash
@@ -51,7 +51,11 @@ test: venv
 	tmp="$$(mktemp -d)"; trap 'rm -rf "$$tmp"' EXIT; \
 	ROS_LOG_DIR="$$tmp/ros_log" "$(PYTHON)" -m pytest -q test $(PYTEST_ARGS)
 
+# The main job: Scenario 1 over ROS 2 (simulator, leader, 4 followers as separate
+# processes, lockstep) at full length with its figure and Table II-style summary,
+# then the offline reproduction of Table II (3 scenarios x 2 controllers x 2 configs).
 demo: venv
+	"$(VENV)/bin/wmr-formation" run 1 --lockstep --output results/demo
 	"$(VENV)/bin/wmr-formation" reproduce --output results/reproduce
 
 clean:

@@ -11,7 +11,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = 'wmr_formation_ros'
-EXECUTABLES = ('virtual_leader', 'follower_controller', 'plant_simulator', 'wmr-formation')
+EXECUTABLES = ('virtual_leader', 'follower_controller', 'plant_simulator', 'follower_team',
+               'formation_visualizer', 'wmr-formation')
 BUILD_TIMEOUT = 300  # seconds
 
 

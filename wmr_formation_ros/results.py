@@ -54,6 +54,6 @@ def format_summary(metrics, title=''):
                      + ''.join(f'{row[k]:>10.4f}' if row[k] is not None else f"{'n/a':>10}"
                                for k in TABLE_KEYS)
                      + (f'{umax:>9.2f}' if umax is not None else f"{'n/a':>9}")
-                     + (f'{cmd:>10.2f}' if cmd is not None else f"{'inf':>10}")
+                     + (f'{cmd:>10.2f}' if cmd is not None else f"{'n/a':>10}")
                      + (f'{ts:>9.2f}' if ts is not None else f"{'never':>9}"))
     return '\n'.join(lines)
