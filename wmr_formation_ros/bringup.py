@@ -138,7 +138,12 @@ class Monitor:
         rclpy.init(context=self.context, domain_id=int(domain_id),
                    signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node('formation_bringup', context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
+        try:  # the recorder must keep up with a lockstep team: the faster executor
+            from rclpy.experimental import EventsExecutor
+            self.executor = EventsExecutor(context=self.context)
+        except ImportError:  # pragma: no cover - older rclpy
+            self.executor = SingleThreadedExecutor(context=self.context)
+        self.last_receipt = time.monotonic()
         self.executor.add_node(self.node)
         # without a bag, subscriptions live on a node no executor spins (taken on demand)
         self.passive = None if bag is not None else rclpy.create_node(
@@ -219,7 +224,14 @@ class Monitor:
         return all(self.subscriptions[t].get_publisher_count() > 0 if t in self.subscriptions
                    else self.node.count_publishers(t) > 0 for t in topics)
 
+    def drain(self, quiet=0.5, timeout=15.0):
+        """Spin until no message arrived for ``quiet`` s (the recorder catches up)."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline and time.monotonic() - self.last_receipt < quiet:
+            self.spin(0.05)
+
     def _on_raw(self, topic, msgtype, profile, lazy, data):
+        self.last_receipt = time.monotonic()
         if self.bag is not None:
             if lazy:
                 self.bag.add(topic, msgtype, _qos_dict(profile))
@@ -412,7 +424,10 @@ def run(config, variant='default', duration=None, lockstep=True, simulator=True,
         _wait_for(monitor, children, [REFERENCE], stop)
         if lockstep:
             monitor.subscribe(CLOCK)
-            monitor.start_simulator(stop)   # every publisher matched: take step 0
+            # our readers see every writer; give the writers time to see our readers too
+            # (discovery is not symmetric), so that step 0 is recorded: then start
+            monitor.spin(1.0)
+            monitor.start_simulator(stop)
         sim = next((c for c in children if c.spec.executable == 'plant_simulator'), None)
         if progress:
             from tqdm import tqdm
@@ -424,6 +439,8 @@ def run(config, variant='default', duration=None, lockstep=True, simulator=True,
             monitor.spin(0.25)
             dead = [c for c in children if c.proc.poll() is not None]
             if sim is not None and sim in dead and sim.proc.returncode == 0:
+                if bag is not None:
+                    monitor.drain()   # messages still queued for the recorder
                 break
             if dead:
                 failed = dead
