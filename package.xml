@@ -26,6 +26,8 @@
   <!-- scipy and matplotlib are used by the offline tools (wmr-formation CLI). -->
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <!-- numba is optional (extras "fast"): the plant kernel falls back to numpy without it. -->
   <!-- rosbags (bag reading/writing without ROS) is not packaged for
        Debian/Ubuntu; the rosdep key follows the "<name>-pip" convention for
        PyPI-only packages. Here it is installed from requirements.txt. -->
