@@ -98,3 +98,25 @@ class ProbeNode:
         future = client.call_async(request)
         self.spin_until(future.done, timeout, f'response of {client.srv_name}')
         return future.result()
+
+
+def connect_follower(probe, robot, answer_topic):
+    """
+    Create the test's leader-reference and pose publishers for one follower.
+
+    Spins until the follower subscribed to both and publishes ``answer_topic``
+    (relative to ``/<robot>/``); returns ``(reference_publisher, pose_publisher)``.
+    """
+    from geometry_msgs.msg import PoseStamped
+    from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+    from wmr_formation_ros.ros import qos
+    node = probe.node
+    ref_pub = node.create_publisher(MultiDOFJointTrajectory, '/leader/reference',
+                                    qos.REFERENCE_PUB)
+    pose_pub = node.create_publisher(PoseStamped, f'/{robot}/pose', qos.POSE)
+    probe.spin_until(lambda: pose_pub.get_subscription_count() > 0
+                     and ref_pub.get_subscription_count() > 0
+                     and node.count_publishers(f'/{robot}/{answer_topic}') > 0,
+                     30, 'the follower to connect')
+    return ref_pub, pose_pub

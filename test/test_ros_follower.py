@@ -4,14 +4,13 @@ import signal
 import subprocess
 import sys
 
-from geometry_msgs.msg import PoseStamped
 import numpy as np
 import pytest
 from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
 from rcl_interfaces.srv import GetParameters, SetParameters
-from ros_test_utils import output_of, params_files, ProbeNode, ROOT, start_node, stop_nodes
+from ros_test_utils import (connect_follower, output_of, params_files, ProbeNode, ROOT,
+                            start_node, stop_nodes)
 from std_msgs.msg import Float64MultiArray
-from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from wmr_formation_ros.core.controllers import build_controller
 from wmr_formation_ros.core.geometry import quaternion_roundtrip_yaw
@@ -36,18 +35,12 @@ class Harness:
     """Drives one follower: publishes references and poses, collects its voltages."""
 
     def __init__(self, probe):
-        node = probe.node
         self.probe = probe
-        self.ref_pub = node.create_publisher(MultiDOFJointTrajectory, '/leader/reference',
-                                             qos.REFERENCE_PUB)
-        self.pose_pub = node.create_publisher(PoseStamped, f'/{ROBOT}/pose', qos.POSE)
         self.received = []
-        node.create_subscription(Float64MultiArray, f'/{ROBOT}/wheel_voltages',
-                                 lambda m: self.received.append(np.array(m.data)), qos.VOLTAGES)
-        probe.spin_until(lambda: self.pose_pub.get_subscription_count() > 0
-                         and self.ref_pub.get_subscription_count() > 0
-                         and node.count_publishers(f'/{ROBOT}/wheel_voltages') > 0,
-                         30, 'the follower to connect')
+        probe.node.create_subscription(
+            Float64MultiArray, f'/{ROBOT}/wheel_voltages',
+            lambda m: self.received.append(np.array(m.data)), qos.VOLTAGES)
+        self.ref_pub, self.pose_pub = connect_follower(probe, ROBOT, 'wheel_voltages')
         probe.spin_for(0.5)   # let the post-discovery burst settle
         scenario = Scenario.load(1)
         self.params = scenario.follower_params(ROBOT)
@@ -102,6 +95,13 @@ class Harness:
         return self.send_pose(msg)
 
 
+def _start_follower(ros_env, tmp_path):
+    """Start the follower under test (Scenario 1, default variant, no watchdog)."""
+    return start_node('follower_controller',
+                      ['-r', f'__ns:=/{ROBOT}', *params_files(1), *NO_WATCHDOG],
+                      ros_env, tmp_path)
+
+
 def _run_steps(harness, n):
     for _ in range(n):
         got, want = harness.good_step()
@@ -112,9 +112,7 @@ def _run_steps(harness, n):
 @pytest.mark.ros
 @pytest.mark.timeout(90)
 def test_follower_matches_core_and_rejects_bad_input(ros_env, tmp_path):
-    proc = start_node('follower_controller',
-                      ['-r', f'__ns:=/{ROBOT}', *params_files(1), *NO_WATCHDOG],
-                      ros_env, tmp_path)
+    proc = _start_follower(ros_env, tmp_path)
     try:
         with ProbeNode(ros_env) as probe:
             h = Harness(probe)
@@ -152,9 +150,7 @@ def _param(name, value):
 @pytest.mark.ros
 @pytest.mark.timeout(90)
 def test_runtime_parameters(ros_env, tmp_path):
-    proc = start_node('follower_controller',
-                      ['-r', f'__ns:=/{ROBOT}', *params_files(1), *NO_WATCHDOG],
-                      ros_env, tmp_path)
+    proc = _start_follower(ros_env, tmp_path)
     try:
         with ProbeNode(ros_env) as probe:
             h = Harness(probe)

@@ -14,14 +14,13 @@ import time
 
 from conftest import make_ros_env
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseStamped
 import numpy as np
 import pytest
 from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
-from ros_test_utils import output_of, params_files, ProbeNode, ROOT, start_node, stop_nodes
+from ros_test_utils import (connect_follower, output_of, params_files, ProbeNode, ROOT,
+                            start_node, stop_nodes)
 from std_msgs.msg import Float64MultiArray
-from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from wmr_formation_ros.core.leader import Reference
 from wmr_formation_ros.core.timing import to_s
@@ -44,9 +43,6 @@ class Driver:
     def __init__(self, probe):
         node = probe.node
         self.probe = probe
-        self.ref_pub = node.create_publisher(MultiDOFJointTrajectory, '/leader/reference',
-                                             qos.REFERENCE_PUB)
-        self.pose_pub = node.create_publisher(PoseStamped, f'/{ROBOT}/pose', qos.POSE)
         self.voltages = []   # (monotonic receipt time, data)
         self.states = []     # controller state rows, in arrival order
         self.diagnostics = []
@@ -61,10 +57,7 @@ class Driver:
             DiagnosticArray, '/diagnostics',
             lambda m: self.diagnostics.extend(s for s in m.status
                                               if s.name == status_name(ROBOT)), 10)
-        probe.spin_until(lambda: self.pose_pub.get_subscription_count() > 0
-                         and self.ref_pub.get_subscription_count() > 0
-                         and node.count_publishers(f'/{ROBOT}/controller_state') > 0,
-                         30, 'the follower to connect')
+        self.ref_pub, self.pose_pub = connect_follower(probe, ROBOT, 'controller_state')
         self.last_stamp = None
         self.k = 0
 
