@@ -29,34 +29,16 @@ import time
 import numpy as np
 import yaml
 
+from . import contract
 from .core.formation import jacobian, output
-from .core.leader import Reference
+from .core.geometry import quaternion_to_yaw
+from .core.reference import held_references, hold_index
+from .core.timing import stamp_ns
 from .diagnostics import INDEX, SERIES_FIELDS, SIZE
 
 TEAM_KEY = 'wmr_formation_ros/team'
-REFERENCE = '/leader/reference'
-CLOCK = '/clock'
-DIAGNOSTICS = '/diagnostics'
-MARKERS = '/formation/markers'
-CONFIG = '/formation/config'
-TYPES = {
-    'pose': 'geometry_msgs/msg/PoseStamped',
-    'ground_truth': 'nav_msgs/msg/Odometry',
-    'wheel_voltages': 'std_msgs/msg/Float64MultiArray',
-    'controller_state': 'std_msgs/msg/Float64MultiArray',
-    REFERENCE: 'trajectory_msgs/msg/MultiDOFJointTrajectory',
-    CLOCK: 'rosgraph_msgs/msg/Clock',
-    DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
-}
 SERIES_UNKNOWN = ('u_commanded', 'e_measured', 'z_dot_hat', 'v_hat', 'w_norm', 'alpha_m',
                   'error_signal')
-
-
-def robot_topics(robot, simulator=True):
-    """Per-robot contract topics ``{topic: type}`` (+ controller_state)."""
-    names = ['pose', 'wheel_voltages', 'controller_state'] + \
-        (['ground_truth'] if simulator else [])
-    return {f'/{robot}/{n}': TYPES[n] for n in names}
 
 
 def team_info(config, variant, files, robots, rho, theta, mode, simulator, duration):
@@ -87,9 +69,10 @@ class BagWriter:
             except OSError:
                 contents[name] = None
         String = self.typestore.types['std_msgs/msg/String']
-        self.add(CONFIG, 'std_msgs/msg/String', {'transient_local': True, 'depth': 1})
-        self.write(CONFIG, time.time_ns(), self.typestore.serialize_cdr(
-            String(data=json.dumps({'team': info, 'files': contents})), 'std_msgs/msg/String'))
+        config = contract.CONFIG
+        self.add(config.name, config.msgtype, config.qos.as_dict())
+        self.write(config.name, time.time_ns(), self.typestore.serialize_cdr(
+            String(data=json.dumps({'team': info, 'files': contents})), config.msgtype))
 
     def add(self, topic, msgtype, qos=None):
         """Add a topic; ``qos`` is a dict (see :func:`rosbags_qos`) of the offered QoS."""
@@ -143,20 +126,15 @@ def read_messages(path, topics=None):
 
 
 def _ns(stamp):
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+    return stamp_ns(stamp.sec, stamp.nanosec)
 
 
 def _yaw(q):
-    return float(np.arctan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z)))
-
-
-def _hold_index(src_ns, query_ns):
-    """Index of the newest source stamp not after each query (-1 if none)."""
-    return np.searchsorted(np.asarray(src_ns, dtype=np.int64), query_ns, side='right') - 1
+    return float(quaternion_to_yaw([q.x, q.y, q.z, q.w]))
 
 
 def _held(src_ns, values, query_ns, width):
-    idx = _hold_index(src_ns, query_ns)
+    idx = hold_index(src_ns, query_ns)
     out = np.full((len(query_ns), width), np.nan)
     ok = idx >= 0
     if len(values):
@@ -166,26 +144,18 @@ def _held(src_ns, values, query_ns, width):
 
 def _leader(references, stamps):
     """Leader pose, velocity, acceleration at each stamp (extrapolated newest reference)."""
-    parsed = []
+    parsed = {}
     for _recv, msg in references:
         point = msg.points[0]
         tr, vel, acc = point.transforms[0], point.velocities[0], point.accelerations[0]
-        parsed.append((_ns(msg.header.stamp),
-                       np.array([tr.translation.x, tr.translation.y, _yaw(tr.rotation)]),
-                       np.array([vel.linear.x, vel.linear.y, vel.angular.z]),
-                       np.array([acc.linear.x, acc.linear.y, acc.angular.z])))
-    parsed.sort(key=lambda r: r[0])
-    ref_ns = [r[0] for r in parsed]
-    out = np.full((3, len(stamps), 3), np.nan)
-    for k, i in enumerate(_hold_index(ref_ns, stamps)):
-        if i < 0:
-            continue
-        stamp, p, p_dot, p_ddot = parsed[i]
-        ref = Reference(stamp * 1e-9, p, p_dot, p_ddot)
-        if stamp != stamps[k]:
-            ref = ref.extrapolate(stamps[k] * 1e-9)
-        out[0, k], out[1, k], out[2, k] = ref.p, ref.p_dot, ref.p_ddot
-    return out
+        parsed[_ns(msg.header.stamp)] = (
+            [tr.translation.x, tr.translation.y, _yaw(tr.rotation)],
+            [vel.linear.x, vel.linear.y, vel.angular.z],
+            [acc.linear.x, acc.linear.y, acc.angular.z])
+    ref_ns = sorted(parsed)
+    rows = [parsed[k] for k in ref_ns]
+    return held_references(ref_ns, *(np.array([r[j] for r in rows], dtype=float).reshape(-1, 3)
+                                     for j in range(3)), stamps)
 
 
 def read_series(path):
@@ -197,7 +167,7 @@ def read_series(path):
     msgs = read_messages(path)
     robots = info['robots']
     rho, theta = np.array(info['rho']), np.array(info['theta'])
-    source = 'ground_truth' if info['simulator'] else 'pose'
+    source = contract.pose_source(info['simulator']).name
 
     def samples(robot):
         rows = []
@@ -240,7 +210,7 @@ def read_series(path):
             # voltage held over step k: newest received before step k+1 was received
             recv_next = np.array([r[1] for r in rows[1:]] + [np.iinfo(np.int64).max],
                                  dtype=np.int64)
-            recv_next = recv_next[_hold_index(src, stamps).clip(0)]
+            recv_next = recv_next[hold_index(src, stamps).clip(0)]
             u[:, i] = _held([r for r, _m in volts], values, recv_next - 1, 2)
         state = [(round(float(m.data[INDEX['t']]) * 1e9), list(m.data))
                  for _r, m in msgs.get(f'/{robot}/controller_state', []) if len(m.data) == SIZE]
@@ -249,7 +219,7 @@ def read_series(path):
             rows_state = _held([s[0] for s in state], [s[1] for s in state], stamps, SIZE)
             for key, fields in SERIES_FIELDS.items():
                 series[key][:, i] = rows_state[:, [INDEX[f] for f in fields]]
-    leader, leader_dot, leader_ddot = _leader(msgs.get(REFERENCE, []), stamps)
+    leader, leader_dot, leader_ddot = _leader(msgs.get(contract.REFERENCE.name, []), stamps)
     z = output(pose, rho, theta)
     series.update(
         t=(stamps - stamps[0]) * 1e-9, stamp_ns=stamps, pose=pose, pose_measured=measured,

@@ -38,13 +38,14 @@ import time
 
 import numpy as np
 
-from .bag import BagWriter, CLOCK, DIAGNOSTICS, REFERENCE, robot_topics, SERIES_UNKNOWN, TYPES
-from .bag import read_series, team_info
+from . import contract
+from .bag import BagWriter, read_series, SERIES_UNKNOWN, team_info
 from .core.formation import output
 from .core.metrics import compute_metrics
 from .results import format_summary, save_run
 from .team import load, replicated_file, team_specs, VISUALIZER
 
+REFERENCE, CLOCK = contract.REFERENCE.name, contract.CLOCK.name
 DOMAIN_RANGE = (1, 101)
 STOP_TIMEOUT = 8.0     # s between SIGINT and SIGTERM, and between SIGTERM and SIGKILL
 
@@ -115,13 +116,6 @@ def message_class(msgtype):
     return getattr(importlib.import_module(f'{package}.msg'), name)
 
 
-def _qos_dict(profile):
-    from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
-    return {'reliable': profile.reliability == ReliabilityPolicy.RELIABLE,
-            'transient_local': profile.durability == DurabilityPolicy.TRANSIENT_LOCAL,
-            'depth': int(profile.depth)}
-
-
 class Monitor:
     """The bringup's rclpy node: progress from the topics, optional bag recording."""
 
@@ -129,10 +123,8 @@ class Monitor:
                  progress=True):
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
-        from rclpy.qos import QoSProfile
         from rclpy.serialization import deserialize_message
         from rclpy.signals import SignalHandlerOptions
-        from .ros import qos
         self.rclpy, self.deserialize = rclpy, deserialize_message
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=int(domain_id),
@@ -151,24 +143,19 @@ class Monitor:
             enable_rosout=False, start_parameter_services=False)
         self.robots, self.rho, self.theta = list(robots), np.asarray(rho), np.asarray(theta)
         self.bag = bag
-        self.source = 'ground_truth' if simulator else 'pose'
+        self.source = contract.pose_source(simulator).name
         self.latest = {}
         self.first_stamp = None
-        offered = {'pose': qos.POSE, 'ground_truth': qos.GROUND_TRUTH,
-                   'wheel_voltages': qos.VOLTAGES, 'controller_state': qos.VOLTAGES,
-                   REFERENCE: qos.REFERENCE_PUB, CLOCK: qos.CLOCK_PUB,
-                   DIAGNOSTICS: QoSProfile(depth=10)}
         topics = {}
         # wheel voltages first: within one wait the executor takes them before the
         # ground truth of the next step (bag.read_series aligns by receive order)
         for robot in self.robots:
-            for topic, msgtype in sorted(robot_topics(robot, simulator).items(),
-                                         key=lambda kv: 'wheel_voltages' not in kv[0]):
-                topics[topic] = (msgtype, offered[topic.rsplit('/', 1)[1]], 'controller_state'
-                                 in topic)
-        topics[REFERENCE] = (TYPES[REFERENCE], offered[REFERENCE], False)
-        topics[CLOCK] = (TYPES[CLOCK], offered[CLOCK], False)
-        topics[DIAGNOSTICS] = (TYPES[DIAGNOSTICS], offered[DIAGNOSTICS], True)
+            for name, topic in sorted(contract.robot_topics(robot, simulator).items(),
+                                      key=lambda kv: kv[1] is not contract.WHEEL_VOLTAGES):
+                topics[name] = (topic, topic is contract.CONTROLLER_STATE)
+        for topic in (contract.REFERENCE, contract.CLOCK):
+            topics[topic.name] = (topic, False)
+        topics[contract.DIAGNOSTICS.name] = (contract.DIAGNOSTICS, True)
         self.topics = topics
         self.subscriptions = {}
         if self.passive is not None:   # only what status() reads, if anything
@@ -183,9 +170,11 @@ class Monitor:
     def subscribe(self, topic):
         """Subscribe (raw: serialized CDR) to one of the recorded topics."""
         from rclpy.qos import DurabilityPolicy, QoSProfile
+        from .ros.qos import profile as rclpy_profile
         if topic not in self.wanted:
             return
-        msgtype, profile, lazy = self.topics[topic]
+        spec, lazy = self.topics[topic]
+        profile = rclpy_profile(spec.qos)
         latched = profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
         # deep reader history: a busy recorder must not overwrite unread samples
         sub_qos = QoSProfile(depth=1000, reliability=profile.reliability,
@@ -193,20 +182,20 @@ class Monitor:
                                          else DurabilityPolicy.VOLATILE))
         if self.passive is not None:
             self.subscriptions[topic] = self.passive.create_subscription(
-                message_class(msgtype), topic, lambda _data: None, QoSProfile(
+                message_class(spec.msgtype), topic, lambda _data: None, QoSProfile(
                     depth=1, reliability=profile.reliability, durability=sub_qos.durability),
                 raw=True)
             return
         if self.bag is not None and not lazy:
-            self.bag.add(topic, msgtype, _qos_dict(profile))
+            self.bag.add(topic, spec.msgtype, spec.qos.as_dict())
         self.subscriptions[topic] = self.node.create_subscription(
-            message_class(msgtype), topic,
-            lambda data: self._on_raw(topic, msgtype, profile, lazy, data), sub_qos, raw=True)
+            message_class(spec.msgtype), topic,
+            lambda data: self._on_raw(topic, spec, lazy, data), sub_qos, raw=True)
 
     def start_simulator(self, stop, timeout=30.0):
         """Call the lockstep simulator's ``~/start`` and wait for the answer."""
         from std_srvs.srv import Trigger
-        client = self.node.create_client(Trigger, '/plant_simulator/start')
+        client = self.node.create_client(Trigger, contract.START_SERVICE)
         deadline = time.monotonic() + timeout
         while not client.service_is_ready():
             if stop['count'] or time.monotonic() > deadline:
@@ -230,11 +219,11 @@ class Monitor:
         while time.monotonic() < deadline and time.monotonic() - self.last_receipt < quiet:
             self.spin(0.05)
 
-    def _on_raw(self, topic, msgtype, profile, lazy, data):
+    def _on_raw(self, topic, spec, lazy, data):
         self.last_receipt = time.monotonic()
         if self.bag is not None:
             if lazy:
-                self.bag.add(topic, msgtype, _qos_dict(profile))
+                self.bag.add(topic, spec.msgtype, spec.qos.as_dict())
             self.bag.write(topic, time.time_ns(), data)
         self.latest[topic] = data
 

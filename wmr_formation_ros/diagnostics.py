@@ -16,7 +16,11 @@ tools (:mod:`wmr_formation_ros.bag`) turn the rows into the series of
 :func:`wmr_formation_ros.core.simulation.simulate`.
 """
 
+from enum import Enum
+
 import numpy as np
+
+from . import contract
 
 CONTROLLER_STATE_FIELDS = (
     't',            # s, stamp of the pose this step answered (header stamp, sim or wall)
@@ -32,12 +36,34 @@ CONTROLLER_STATE_FIELDS = (
 INDEX = {name: i for i, name in enumerate(CONTROLLER_STATE_FIELDS)}
 SIZE = len(CONTROLLER_STATE_FIELDS)
 
-CONTROLLER_STATE_TOPIC = 'controller_state'   # relative: /<robot>/controller_state
-DIAGNOSTICS_TOPIC = '/diagnostics'
+CONTROLLER_STATE_TOPIC = contract.CONTROLLER_STATE.name   # relative: /<robot>/...
+DIAGNOSTICS_TOPIC = contract.DIAGNOSTICS.name
 OK, WARN, ERROR = 0, 1, 2   # diagnostic_msgs/DiagnosticStatus levels
 DIAGNOSTIC_KEYS = ('e1', 'e2', 'v1_hat', 'v2_hat', 'w1_norm', 'w2_norm', 'alpha_m1',
                    'alpha_m2', 'u_right_commanded', 'u_left_commanded', 'state')
-STATES = ('running', 'saturating', 'failsafe', 'waiting')   # values of key 'state'
+
+
+class Mode(Enum):
+    """What a follower is doing (the value is key ``state`` of its diagnostics)."""
+
+    WAITING = 'waiting'        # no pose processed yet
+    RUNNING = 'running'
+    SATURATING = 'saturating'  # a commanded wheel voltage is at the limit
+    FAILSAFE = 'failsafe'      # zero voltages: input rejected or missing
+
+    @property
+    def level(self):
+        """``DiagnosticStatus`` level of this mode."""
+        return _LEVELS[self]
+
+    @property
+    def reports_values(self):
+        """Whether the diagnostics carry the controller's values in this mode."""
+        return self in (Mode.RUNNING, Mode.SATURATING)
+
+
+_LEVELS = {Mode.RUNNING: OK, Mode.WAITING: OK, Mode.SATURATING: WARN, Mode.FAILSAFE: ERROR}
+STATES = tuple(m.value for m in Mode)   # values of key 'state'
 
 # series key of core.simulation.simulate -> fields of the controller state
 SERIES_FIELDS = {
@@ -75,6 +101,15 @@ def pack_state(t, out, failsafe=False):
     return row
 
 
+def failsafe_state(t):
+    """Controller-state array of a step answered with zero voltages (estimates NaN)."""
+    row = np.full(SIZE, np.nan)
+    row[INDEX['t']] = t
+    row[INDEX['u_r']] = row[INDEX['u_l']] = 0.0
+    row[INDEX['failsafe']] = 1.0
+    return row
+
+
 def unpack_state(data):
     """Return the controller-state array as ``{field: value}``; ValueError if malformed."""
     data = np.asarray(data, dtype=float)
@@ -84,5 +119,5 @@ def unpack_state(data):
 
 
 def level_of(state):
-    """Diagnostic level of a ``state`` value."""
-    return {'running': OK, 'waiting': OK, 'saturating': WARN, 'failsafe': ERROR}[state]
+    """Diagnostic level of a ``state`` value (a :class:`Mode` or its string)."""
+    return Mode(state).level

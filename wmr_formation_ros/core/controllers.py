@@ -233,6 +233,29 @@ class FormationController:
             self.observer.initialized = old.observer.initialized.copy()
         return True
 
+    def set_formation(self, rho, theta, rates=None):
+        """
+        Set the formation vectors (and their rates) in place, without validation.
+
+        The caller validated them (a runtime change validates its whole path,
+        :mod:`wmr_formation_ros.core.formation_schedule`).
+
+        Parameters
+        ----------
+        rho : float or ndarray, shape (N,)
+            Formation distances, m.
+        theta : float or ndarray, shape (N,)
+            Formation angles, rad.
+        rates : ndarray, shape (N, 4) or (4,), optional
+            ``(rho_dot, theta_dot, rho_ddot, theta_ddot)`` (m/s, rad/s, m/s^2,
+            rad/s^2); unchanged when None.
+
+        """
+        self.rho[...] = rho
+        self.theta[...] = theta
+        if rates is not None:
+            self.formation_rates[...] = rates
+
     def reset(self, mask=None, adaptation=False):
         """Forget the observer (and optionally the adaptive estimates) of ``mask``."""
         mask = np.ones(self.n, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)

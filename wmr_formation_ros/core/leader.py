@@ -14,6 +14,7 @@ import numpy as np
 
 from .model import kinematics, reduced_acceleration, RobotParameters
 from .plant import PlantOptions, TeamPlant
+from .reference import extrapolate
 
 LEADERS = ('open_loop_wmr', 'epitrochoid', 'line', 'figure_eight')
 
@@ -44,9 +45,7 @@ class Reference:
 
     def extrapolate(self, t):
         """Second-order extrapolation to time ``t`` with constant acceleration."""
-        h = t - self.t
-        return Reference(t, self.p + h * self.p_dot + 0.5 * h * h * self.p_ddot,
-                         self.p_dot + h * self.p_ddot, self.p_ddot.copy())
+        return Reference(t, *extrapolate(self.p, self.p_dot, self.p_ddot, t - self.t))
 
 
 class Leader:

@@ -84,6 +84,26 @@ class HighGainObserver:
             self.pi1[mask] = 0.0
         self.initialized[mask] = True
 
+    def reinitialize(self, z, mask=None):
+        """
+        Restart robots in ``mask`` (all by default) on the measurement ``z``.
+
+        ``pi_1 = z``, ``pi_2 = 0`` whatever ``initialization`` says: after a gap in
+        the data the estimate restarts at rest on the measurement instead of peaking.
+
+        Parameters
+        ----------
+        z : ndarray, shape (N, 2)
+            Measured formation outputs (9), m.
+        mask : ndarray of bool, shape (N,), optional
+            Robots to restart.
+
+        """
+        mask = np.ones(self.pi1.shape[0], dtype=bool) if mask is None else mask
+        self.pi1[mask] = z[mask]
+        self.pi2[mask] = 0.0
+        self.initialized[mask] = True
+
     def _matrices(self, dt):
         """``(Phi, Gamma)`` of :func:`zoh_matrices` for ``dt`` (cached for the last ``dt``)."""
         if self._cache_dt != dt:

@@ -22,3 +22,8 @@ def to_s(ns):
 def step_seconds(ns_now, ns_before):
     """Time step between two stamps, in seconds."""
     return (ns_now - ns_before) * 1e-9
+
+
+def stamp_ns(sec, nanosec):
+    """``builtin_interfaces/Time`` fields ``sec``, ``nanosec`` to integer nanoseconds."""
+    return int(sec) * NS_PER_S + int(nanosec)

@@ -28,6 +28,7 @@ from rclpy.parameter import Parameter
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
+from .. import contract
 from ..core.formation import output
 from ..core.geometry import yaw_to_quaternion
 from ..ros import qos
@@ -36,7 +37,7 @@ from ..ros.parameters import BIG, ParameterSet, Spec
 from ..ros.runtime import FormationNode, main_for
 
 NAME = 'formation_visualizer'
-TOPIC = '/formation/markers'
+TOPIC = contract.MARKERS.name
 COLORS = ((0.12, 0.47, 0.71), (1.0, 0.5, 0.05), (0.17, 0.63, 0.17), (0.84, 0.15, 0.16),
           (0.58, 0.4, 0.74), (0.55, 0.34, 0.29), (0.89, 0.47, 0.76), (0.5, 0.5, 0.5))
 
@@ -110,15 +111,15 @@ class FormationVisualizer(FormationNode):
         self.stamp_ns = 0
         for i, robot in enumerate(self.robots):
             if view['source'] == 'ground_truth':
-                self.create_subscription(Odometry, f'/{robot}/ground_truth',
+                self.create_subscription(Odometry, contract.GROUND_TRUTH.of(robot),
                                          lambda m, i=i: self._on_odometry(i, m),
                                          qos.GROUND_TRUTH)
             else:
-                self.create_subscription(PoseStamped, f'/{robot}/pose',
+                self.create_subscription(PoseStamped, contract.POSE.of(robot),
                                          lambda m, i=i: self._on_pose(i, m), qos.POSE)
-        self.create_subscription(MultiDOFJointTrajectory, '/leader/reference',
+        self.create_subscription(MultiDOFJointTrajectory, contract.REFERENCE.name,
                                  self._on_reference, qos.REFERENCE_SUB)
-        self.pub = self.create_publisher(MarkerArray, TOPIC, 10)
+        self.pub = self.create_publisher(MarkerArray, TOPIC, qos.MARKERS)
         self.create_timer(1.0 / view['rate'], self.publish,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
 

@@ -47,6 +47,7 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
+from .. import contract
 from ..core.simulation import World
 from ..core.timing import step_seconds, to_ns, to_s
 from ..ros import qos
@@ -141,16 +142,17 @@ class PlantSimulator(FormationNode):
         self.last_command_ns = [None] * n     # node clock of each robot's last valid command
         self.logs = [BurstLog(1.0) for _ in range(n)]
         self.braking = [False] * n
-        self.pose_pubs = [self.create_publisher(PoseStamped, f'{r}/pose', qos.POSE)
-                          for r in self.robots]
-        self.truth_pubs = [self.create_publisher(Odometry, f'{r}/ground_truth',
+        self.pose_pubs = [
+            self.create_publisher(PoseStamped, f'{r}/{contract.POSE.name}', qos.POSE)
+            for r in self.robots]
+        self.truth_pubs = [self.create_publisher(Odometry, f'{r}/{contract.GROUND_TRUTH.name}',
                                                  qos.GROUND_TRUTH) for r in self.robots]
         self.voltage_subs = [
-            self.create_subscription(Float64MultiArray, f'{r}/wheel_voltages',
+            self.create_subscription(Float64MultiArray, f'{r}/{contract.WHEEL_VOLTAGES.name}',
                                      lambda msg, i=i: self._on_voltages(i, msg), qos.VOLTAGES)
             for i, r in enumerate(self.robots)]
         if self.recorder is not None:
-            self.create_subscription(MultiDOFJointTrajectory, '/leader/reference',
+            self.create_subscription(MultiDOFJointTrajectory, contract.REFERENCE.name,
                                      self._on_reference, qos.REFERENCE_SUB)
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.stats = _LoopStats(n, view['stats_skip']) \
@@ -161,7 +163,7 @@ class PlantSimulator(FormationNode):
         self.deadline = None
         if self.mode == 'lockstep':
             self.steps = int(round(self.duration * 1e9 / self.period_ns))
-            self.clock_pub = self.create_publisher(ClockMsg, '/clock', qos.CLOCK_PUB)
+            self.clock_pub = self.create_publisher(ClockMsg, contract.CLOCK.name, qos.CLOCK_PUB)
             self.started = False
             self.start_requested = bool(self.params.view['autostart'])
             self.create_service(Trigger, '~/start', self._on_start)
@@ -218,7 +220,7 @@ class PlantSimulator(FormationNode):
         return (all(p.get_subscription_count() > 0 for p in self.pose_pubs)
                 and all(s.get_publisher_count() > 0 for s in self.voltage_subs)
                 and self.clock_pub.get_subscription_count() > 0
-                and self.count_publishers('/leader/reference') > 0)
+                and self.count_publishers(contract.REFERENCE.name) > 0)
 
     def _on_start(self, _request, response):
         """``~/start``: allow the lockstep run to take step 0 once the team is connected."""

@@ -24,6 +24,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
+from .. import contract
 from ..core.leader import build_leader, LEADERS, Reference
 from ..core.timing import to_ns, to_s
 from ..ros import qos
@@ -104,7 +105,7 @@ class VirtualLeader(FormationNode):
         self.leader = build_leader(view)
         if self.lockstep:   # load the plant kernel now, not in the first step (throwaway)
             build_leader(view).reference(2.0 * view['control_period'])
-        self.pub = self.create_publisher(MultiDOFJointTrajectory, '/leader/reference',
+        self.pub = self.create_publisher(MultiDOFJointTrajectory, contract.REFERENCE.name,
                                          qos.REFERENCE_PUB)
         self.offset_ns = 0            # leader time accumulated before the last (re)start
         self.resume_ns = None         # node time of the last start; None = not running
@@ -118,7 +119,7 @@ class VirtualLeader(FormationNode):
             if not self.get_parameter('use_sim_time').value:
                 raise ValueError("parameter 'lockstep' requires use_sim_time:=true")
             self._drop_time_source_subscription()
-            self.create_subscription(ClockMsg, '/clock', self._on_clock, qos.CLOCK_SUB)
+            self.create_subscription(ClockMsg, contract.CLOCK.name, self._on_clock, qos.CLOCK_SUB)
         else:
             if view['autostart']:
                 self.resume_ns = self._now()
@@ -138,7 +139,7 @@ class VirtualLeader(FormationNode):
         latched) subscription sets the clock instead (:meth:`_on_clock`).
         """
         for sub in list(self.subscriptions):
-            if sub.topic_name == '/clock':
+            if sub.topic_name == contract.CLOCK.name:
                 self.destroy_subscription(sub)
 
     def _leader_time(self, now):

@@ -37,12 +37,7 @@ def transfer_state(old, new, changed):
 
 def reinitialize(controller, pose, mask=None):
     """Restart observer and heading of ``mask`` (all) on the measured ``pose`` (N, 3)."""
-    n = controller.n
-    mask = np.ones(n, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+    mask = np.ones(controller.n, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
     controller.reset(mask, adaptation=False)
-    pose = np.asarray(pose, dtype=float).reshape(n, 3)
-    z = output(pose, controller.rho, controller.theta)
-    obs = controller.observer
-    obs.pi1[mask] = z[mask]
-    obs.pi2[mask] = 0.0
-    obs.initialized[mask] = True
+    pose = np.asarray(pose, dtype=float).reshape(controller.n, 3)
+    controller.observer.reinitialize(output(pose, controller.rho, controller.theta), mask)

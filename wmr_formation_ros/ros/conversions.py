@@ -20,7 +20,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectory
 from .validation import check_voltage_command, position_of, QUATERNION_TOLERANCE, yaw_of
 from ..core.geometry import yaw_to_quaternion
 from ..core.leader import Reference
-from ..core.timing import NS_PER_S, to_s
+from ..core.timing import NS_PER_S, stamp_ns, to_s
 from ..diagnostics import DIAGNOSTIC_KEYS
 
 LEADER_JOINT = 'leader'
@@ -34,7 +34,7 @@ def ns_to_time(ns):
 
 def time_to_ns(stamp):
     """``builtin_interfaces/Time`` to integer nanoseconds."""
-    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
+    return stamp_ns(stamp.sec, stamp.nanosec)
 
 
 def _set_quaternion(q_msg, yaw):

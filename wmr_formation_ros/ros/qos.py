@@ -1,32 +1,35 @@
 """
-Quality-of-service profiles of the topic contract (docs/hardware.md).
+rclpy quality-of-service profiles of the topic contract (:mod:`wmr_formation_ros.contract`).
 
-Poses are sensor data (best effort, the newest matters).  Voltages and ground
-truth are reliable.  The leader reference and ``/clock`` are reliable and
-*transient local* (latched): a subscriber that matches late still receives the
-newest samples, which removes the start-up race of a lockstep run.  Their
-publishers keep 10 samples so that a briefly lagging reliable reader (a
-recorder) does not lose any (with depth 1 the writer overwrites unacknowledged
-samples).
-A publisher of ``/leader/reference`` must therefore offer transient local.
+The contract holds the profiles ROS-free (:class:`~wmr_formation_ros.contract.QoS`);
+:func:`profile` turns one into an rclpy ``QoSProfile``.  The constants below are
+what the nodes pass to ``create_publisher``/``create_subscription``.
 """
 
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, qos_profile_sensor_data, QoSProfile,
-                       ReliabilityPolicy)
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-POSE = qos_profile_sensor_data
+from .. import contract
 
 
-def _reliable(depth, latched=False):
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
+def profile(qos):
+    """Return the rclpy ``QoSProfile`` of a contract :class:`~wmr_formation_ros.contract.QoS`."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=int(qos.depth),
+                      reliability=(ReliabilityPolicy.RELIABLE if qos.reliable
+                                   else ReliabilityPolicy.BEST_EFFORT),
+                      durability=(DurabilityPolicy.TRANSIENT_LOCAL if qos.transient_local
                                   else DurabilityPolicy.VOLATILE))
 
 
-VOLTAGES = _reliable(10)
-GROUND_TRUTH = _reliable(10)
-REFERENCE_PUB = _reliable(10, latched=True)
-REFERENCE_SUB = _reliable(10, latched=True)
-CLOCK_PUB = _reliable(10, latched=True)
-CLOCK_SUB = _reliable(10, latched=True)
+def of(topic):
+    """Return the rclpy profile offered on a contract topic (:class:`.contract.Topic`)."""
+    return profile(topic.qos)
+
+
+POSE = of(contract.POSE)
+VOLTAGES = of(contract.WHEEL_VOLTAGES)
+CONTROLLER_STATE = of(contract.CONTROLLER_STATE)
+GROUND_TRUTH = of(contract.GROUND_TRUTH)
+REFERENCE_PUB = REFERENCE_SUB = of(contract.REFERENCE)
+CLOCK_PUB = CLOCK_SUB = of(contract.CLOCK)
+DIAGNOSTICS = of(contract.DIAGNOSTICS)
+MARKERS = of(contract.MARKERS)

@@ -1,0 +1,105 @@
+"""
+The topic contract of a formation team: names, message types and QoS (no ROS import).
+
+One home for what docs/hardware.md documents, imported by the nodes (through
+:mod:`wmr_formation_ros.ros.qos`, which turns :class:`QoS` into rclpy profiles),
+the bringup's recorder, the bag tools (which need no ROS installation) and the tests.
+
+Per-robot topics live in the robot's namespace (``/<robot>/pose``); the leader
+reference, ``/clock`` and ``/diagnostics`` are global.  QoS:
+
+* poses are sensor data (best effort, keep last 5, volatile): the newest matters;
+* voltages, ground truth and the controller state are reliable, keep last 10;
+* the leader reference and ``/clock`` are reliable and *transient local* (latched):
+  a subscriber that matches late still receives the newest samples, which removes
+  the start-up race of a lockstep run.  Their publishers keep 10 samples so that a
+  briefly lagging reliable reader (a recorder) loses none (with depth 1 the writer
+  overwrites unacknowledged samples).  A publisher of ``/leader/reference`` must
+  therefore offer transient local.
+"""
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class QoS:
+    """A quality-of-service profile, ROS-free (history is always keep last ``depth``)."""
+
+    depth: int
+    reliable: bool = True
+    transient_local: bool = False
+
+    def as_dict(self):
+        """``{'reliable', 'transient_local', 'depth'}`` (the form the bag writer takes)."""
+        return {'reliable': self.reliable, 'transient_local': self.transient_local,
+                'depth': int(self.depth)}
+
+
+SENSOR_DATA = QoS(depth=5, reliable=False)   # rclpy's qos_profile_sensor_data
+RELIABLE = QoS(depth=10)                       # also rclpy's default profile
+LATCHED = QoS(depth=10, transient_local=True)
+
+
+@dataclass(frozen=True)
+class Topic:
+    """One topic of the contract: name (relative ones are per robot), type, offered QoS."""
+
+    name: str
+    msgtype: str
+    qos: QoS
+
+    @property
+    def per_robot(self):
+        """Whether the topic lives in a robot's namespace (relative name)."""
+        return not self.name.startswith('/')
+
+    def of(self, robot):
+        """Fully qualified name for ``robot`` (``/<robot>/<name>``) of a per-robot topic."""
+        if not self.per_robot:
+            raise ValueError(f'{self.name} is not a per-robot topic')
+        return f'/{robot}/{self.name}'
+
+
+# per robot (relative names: the node's namespace is the robot)
+POSE = Topic('pose', 'geometry_msgs/msg/PoseStamped', SENSOR_DATA)
+GROUND_TRUTH = Topic('ground_truth', 'nav_msgs/msg/Odometry', RELIABLE)
+WHEEL_VOLTAGES = Topic('wheel_voltages', 'std_msgs/msg/Float64MultiArray', RELIABLE)
+CONTROLLER_STATE = Topic('controller_state', 'std_msgs/msg/Float64MultiArray', RELIABLE)
+# global
+REFERENCE = Topic('/leader/reference', 'trajectory_msgs/msg/MultiDOFJointTrajectory', LATCHED)
+CLOCK = Topic('/clock', 'rosgraph_msgs/msg/Clock', LATCHED)
+DIAGNOSTICS = Topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', RELIABLE)
+MARKERS = Topic('/formation/markers', 'visualization_msgs/msg/MarkerArray', RELIABLE)
+# written by the bag writer only (the parameter files' contents)
+CONFIG = Topic('/formation/config', 'std_msgs/msg/String', QoS(depth=1, transient_local=True))
+
+ROBOT_TOPICS = (POSE, WHEEL_VOLTAGES, CONTROLLER_STATE, GROUND_TRUTH)
+BY_NAME = {t.name: t for t in (POSE, GROUND_TRUTH, WHEEL_VOLTAGES, CONTROLLER_STATE,
+                               REFERENCE, CLOCK, DIAGNOSTICS, MARKERS, CONFIG)}
+
+START_SERVICE = '/plant_simulator/start'   # std_srvs/srv/Trigger of a lockstep simulator
+
+
+def pose_source(simulator):
+    """Topic whose poses describe the robots: ground truth in simulation, else the pose."""
+    return GROUND_TRUTH if simulator else POSE
+
+
+def robot_topics(robot, simulator=True):
+    """
+    Per-robot contract topics of ``robot``: ``{full name: Topic}``.
+
+    ``ground_truth`` exists only with the plant simulator.
+    """
+    return {t.of(robot): t for t in ROBOT_TOPICS if simulator or t is not GROUND_TRUTH}
+
+
+def topic_of(name):
+    """:class:`Topic` of a full name (``/follower_1/pose``, ``/clock``); KeyError if none."""
+    if name in BY_NAME:
+        return BY_NAME[name]
+    leaf = name.rsplit('/', 1)[-1]
+    topic = BY_NAME.get(leaf)
+    if topic is None or not topic.per_robot:
+        raise KeyError(f'{name} is not a topic of the contract')
+    return topic

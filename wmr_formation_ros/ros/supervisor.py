@@ -1,0 +1,338 @@
+"""
+What a follower does with each input: the decisions of the follower node, ROS-free.
+
+:class:`FollowerSupervisor` is given validated inputs with integer-nanosecond stamps
+(``now_ns`` on the node clock, ``steady_ns`` on a steady clock for log throttling)
+and answers each with a :class:`Decision`:
+
+* :attr:`Action.CONTROL` -- run the control law at the pose stamp with ``dt``
+  (``restart_observer``: re-initialise the observer on the measurement first);
+* :attr:`Action.ZERO` -- answer with zero voltages (``reason`` says why);
+* :attr:`Action.IGNORE` -- publish nothing (a re-sent lockstep pose, a reference,
+  a lockstep pose waiting for its reference).
+
+It owns the leader references (:class:`~wmr_formation_ros.core.reference.ReferenceBuffer`),
+the formation schedule (:class:`~wmr_formation_ros.core.formation_schedule.FormationSchedule`,
+runtime changes as :class:`FormationPlan`), the watchdog's deadlines
+(:meth:`FollowerSupervisor.watchdog`), the observer-restart policy and the
+:class:`~wmr_formation_ros.diagnostics.Mode` reported in the diagnostics.  Log lines
+are collected in :attr:`FollowerSupervisor.logs` (``(level, text)``) for the node to
+write.  The rules (docs/hardware.md, issue #5):
+
+* a pose or reference that cannot be trusted (:mod:`.validation`) is answered with
+  zero voltages and a warning once per burst (:class:`~.validation.BurstLog`);
+* real time: a pose is controlled with the newest reference extrapolated to its
+  stamp, unless that reference is farther than ``reference_timeout`` from the pose
+  or none arrived for that long;
+* lockstep: a pose is controlled once a reference stamped at or after it arrived
+  (re-sent identical poses are ignored; there is no watchdog, the simulator waits);
+* the watchdog (real time) fails safe once no pose arrived for ``pose_timeout`` or
+  no reference for ``reference_timeout``, keeps the wheels at zero at the control
+  rate, and sleeps until the earliest possible time-out (at most
+  :data:`WATCHDOG_MAX_NS`) while data flows;
+* after a gap (a time-out, no accepted pose for ``pose_timeout``, or a stamp jump
+  larger than it) the observer restarts on the current measurement.
+"""
+
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+
+from . import validation as check
+from ..core.formation_schedule import FormationSchedule
+from ..core.reference import ReferenceBuffer
+from ..core.timing import step_seconds, to_ns, to_s
+from ..diagnostics import Mode
+
+THROTTLE_S = 5.0              # a continuing burst of rejections is reported again after this
+WATCHDOG_MAX_NS = 100_000_000  # longest watchdog sleep while poses and references arrive
+
+
+class Action(Enum):
+    """What the node does with an input."""
+
+    CONTROL = 'control'
+    ZERO = 'zero'
+    IGNORE = 'ignore'
+
+
+@dataclass(frozen=True)
+class Decision:
+    """The answer to one input (see :class:`Action`)."""
+
+    action: Action
+    stamp_ns: int = None
+    pose: np.ndarray = None          # (3,) measured pose to control with
+    reference: object = None         # core.leader.Reference at the pose stamp
+    dt: float = 0.0                  # s since the previous controlled pose
+    restart_observer: bool = False   # re-initialise the observer on ``pose`` first
+    rho: float = None                # formation vector and rates at the stamp
+    theta: float = None
+    rates: np.ndarray = None         # (4,) rho_dot, theta_dot, rho_ddot, theta_ddot
+    reason: str = None               # why zero voltages
+
+
+IGNORE = Decision(Action.IGNORE)
+
+
+@dataclass(frozen=True)
+class SafetyLimits:
+    """The follower's time-outs and tolerances, in integer nanoseconds."""
+
+    pose_timeout_ns: int
+    reference_timeout_ns: int
+    max_future_ns: int
+    period_ns: int
+
+    @classmethod
+    def from_view(cls, view):
+        """Read the time-outs and ``control_period`` (s) from a parameter view."""
+        return cls(to_ns(view['pose_timeout']), to_ns(view['reference_timeout']),
+                   to_ns(view['max_future_stamp']), to_ns(view['control_period']))
+
+
+@dataclass(frozen=True)
+class FormationPlan:
+    """A runtime change of the formation vector: at once (``jump``) or smooth."""
+
+    rho: float
+    theta: float
+    coeffs: np.ndarray = None   # (6, 2) quintic of the smooth change, None: jump
+    t0: float = None            # s, start of the change (stamp of the last pose)
+    duration: float = None      # s
+
+    @property
+    def jump(self):
+        """Whether the formation is set at once (nothing controlled yet)."""
+        return self.coeffs is None
+
+
+@dataclass(frozen=True)
+class WatchdogTick:
+    """What one watchdog call decided."""
+
+    publish_zero: bool     # command zero voltages now
+    period_ns: int = None  # new watchdog period, None: unchanged
+    reason: str = None     # the time-out, None while data flows
+
+
+class FollowerSupervisor:
+    """
+    Decisions of one follower controller (see the module documentation).
+
+    Parameters
+    ----------
+    limits : SafetyLimits
+        Time-outs (ns).
+    rho, theta : float
+        Initial formation vector, m and rad.
+    world_frame : str
+        ``frame_id`` required on poses and references.
+    lockstep : bool
+        Wait for a reference at least as new as each pose (simulation).
+    now_ns : int
+        Node clock at start-up, ns (the time-outs count from it).
+
+    """
+
+    def __init__(self, limits, rho, theta, world_frame, lockstep, now_ns):
+        self.limits = limits
+        self.world_frame = world_frame
+        self.lockstep = bool(lockstep)
+        self.schedule = FormationSchedule(rho, theta)
+        self.references = ReferenceBuffer()
+        self.reference_error = None   # why the newest reference was rejected
+        self.prev_stamp = None        # stamp of the last controlled pose
+        self.pending = None           # lockstep: (stamp_ns, pose) waiting for its reference
+        self.failsafe = None          # reason of the current fail-safe, None when running
+        self.needs_restart = False    # restart the observer at the next controlled pose
+        self.started = False          # the controller has run at least one step
+        self.last_pose_rx = self.last_accept_rx = self.last_ref_rx = int(now_ns)
+        self.last_zero_or_control = None   # node time of the last published voltages
+        self.pose_log, self.ref_log = check.BurstLog(THROTTLE_S), check.BurstLog(THROTTLE_S)
+        self.mode, self.message = Mode.WAITING, 'waiting: no pose yet'
+        self.mode_changed = False
+        self.watchdog_ns = limits.period_ns // 2
+        self.logs = []
+
+    # -- reporting -----------------------------------------------------------
+    def take_logs(self):
+        """Return and forget the collected ``(level, text)`` log lines."""
+        logs, self.logs = self.logs, []
+        return logs
+
+    def take_mode_change(self):
+        """Return whether the mode changed since the last call (diagnostics are due)."""
+        changed, self.mode_changed = self.mode_changed, False
+        return changed
+
+    def _set_mode(self, mode, message):
+        self.mode_changed |= mode is not self.mode
+        self.mode, self.message = mode, message
+
+    def _enter_failsafe(self, reason, steady_ns):
+        self.failsafe = reason
+        if self.pose_log.reject(steady_ns):
+            self.logs.append(('warning', f'fail-safe: {reason}; publishing zero voltages'))
+        self._set_mode(Mode.FAILSAFE, f'failsafe: {reason}')
+
+    def _zero(self, stamp_ns, reason, now_ns, steady_ns):
+        """Answer the pose at ``stamp_ns`` with zero voltages."""
+        self._enter_failsafe(reason, steady_ns)
+        self.last_zero_or_control = now_ns
+        return Decision(Action.ZERO, stamp_ns, reason=reason)
+
+    # -- inputs --------------------------------------------------------------
+    def on_reference(self, stamp_ns, frame, ref, now_ns, steady_ns, error=None):
+        """
+        Take a leader reference (``error``: it could not be converted).
+
+        Returns the decision on a lockstep pose that waited for it (else IGNORE).
+        """
+        if error is None:
+            error = check.frame_error(frame, self.world_frame, 'reference') \
+                or check.stamp_error(stamp_ns, None, now_ns, self.limits.max_future_ns,
+                                     'reference')
+        if error is not None:
+            self.reference_error = error
+            if self.ref_log.reject(steady_ns):
+                self.logs.append(('warning', f'reference rejected: {error}'))
+            return self._flush_pending(now_ns, steady_ns)
+        stale = self.references.add(stamp_ns, ref)
+        if stale is not None:
+            if self.ref_log.reject(steady_ns):
+                self.logs.append(('warning', f'reference ignored: {stale}'))
+            return IGNORE
+        if self.ref_log.accept():
+            self.logs.append(('info', 'valid leader reference again'))
+        self.reference_error = None
+        self.last_ref_rx = now_ns
+        if self.lockstep:
+            return self._flush_pending(now_ns, steady_ns)
+        return IGNORE
+
+    def on_pose(self, stamp_ns, frame, pose, now_ns, steady_ns, error=None):
+        """Take a pose (``error``: it could not be converted); return the decision."""
+        self.last_pose_rx = now_ns
+        if error is None:
+            error = check.frame_error(frame, self.world_frame, 'pose')
+        if error is not None:
+            return self._zero(stamp_ns, error, now_ns, steady_ns)
+        if self.lockstep and stamp_ns == self.prev_stamp:
+            return IGNORE   # re-sent step, already answered (the answer is reliable)
+        reason = check.stamp_error(stamp_ns, self.prev_stamp, now_ns,
+                                   self.limits.max_future_ns) or self.reference_error
+        if reason is not None:
+            return self._zero(stamp_ns, reason, now_ns, steady_ns)
+        if self.lockstep:
+            self.pending = (stamp_ns, pose)
+            return self._flush_pending(now_ns, steady_ns)
+        timeout = self.limits.reference_timeout_ns
+        reason = check.reference_error(stamp_ns, self.references.newest_stamp, timeout) \
+            or check.timeout_error(now_ns, self.last_ref_rx, timeout, 'reference')
+        if reason is not None:
+            return self._zero(stamp_ns, reason, now_ns, steady_ns)
+        return self._control(stamp_ns, pose, now_ns)
+
+    def _flush_pending(self, now_ns, steady_ns):
+        """Lockstep: decide on the waiting pose once its reference is there (or invalid)."""
+        if self.pending is None:
+            return IGNORE
+        stamp, pose = self.pending
+        if self.reference_error is not None:
+            self.pending = None
+            return self._zero(stamp, self.reference_error, now_ns, steady_ns)
+        if self.references.covers(stamp):
+            self.pending = None
+            return self._control(stamp, pose, now_ns)
+        return IGNORE
+
+    def _control(self, stamp_ns, pose, now_ns):
+        """Control the pose at ``stamp_ns``: reference, formation, time step, restart."""
+        ref = self.references.at(stamp_ns)
+        q, rates = self.schedule.sample(to_s(stamp_ns))
+        prev = self.prev_stamp
+        gap = prev is not None and stamp_ns - prev > self.limits.pose_timeout_ns
+        restart = self.started and (prev is None or self.needs_restart or gap)
+        # first pose: the observer starts as configured; after a gap it restarts on the
+        # measurement (no peaking, no huge time step)
+        dt = step_seconds(stamp_ns, prev) if self.started and not restart else 0.0
+        if self.failsafe is not None:
+            self.logs.append(('info', f'resumed control after fail-safe ({self.failsafe})'
+                              + ('; observer re-initialised' if dt == 0.0 else '')))
+        self.started = True
+        self.prev_stamp = stamp_ns
+        self.last_accept_rx = self.last_zero_or_control = now_ns
+        self.pose_log.accept()
+        self.failsafe = None
+        self.needs_restart = False
+        return Decision(Action.CONTROL, stamp_ns, pose, ref, dt, restart, float(q[0]),
+                        float(q[1]), rates)
+
+    def controlled(self, saturating):
+        """Report the controlled step's outcome: a commanded voltage at the limit or not."""
+        if saturating:
+            self._set_mode(Mode.SATURATING, 'saturating: a wheel voltage is at the limit')
+        else:
+            self._set_mode(Mode.RUNNING, 'running')
+
+    # -- watchdog (real time) ----------------------------------------------
+    def watchdog(self, now_ns, steady_ns):
+        """Time-outs: fail safe, keep the wheels at zero, choose the next wake-up."""
+        lim = self.limits
+        reason = check.timeout_error(now_ns, self.last_pose_rx, lim.pose_timeout_ns, 'pose') \
+            or check.timeout_error(now_ns, self.last_ref_rx, lim.reference_timeout_ns,
+                                   'reference')
+        if reason is not None:
+            self.needs_restart = True
+            self._enter_failsafe(reason, steady_ns)
+        if now_ns - self.last_accept_rx > lim.pose_timeout_ns:
+            # no pose accepted for a while: accept a new time line (restarted source)
+            self.prev_stamp = None
+            self.needs_restart = True
+        # no input: keep the wheels at zero at the control rate (rejected inputs are
+        # answered one by one)
+        zero = reason is not None and (self.last_zero_or_control is None or now_ns
+                                       - self.last_zero_or_control >= lim.period_ns * 3 // 4)
+        if zero:
+            self.last_zero_or_control = now_ns
+        period = self._watchdog_period(now_ns, reason is not None)
+        changed = period != self.watchdog_ns
+        self.watchdog_ns = period
+        return WatchdogTick(zero, period if changed else None, reason)
+
+    def _watchdog_period(self, now_ns, failing):
+        """Each half period while failing, else until the next deadline (bounded)."""
+        lim = self.limits
+        fast = lim.period_ns // 2
+        if failing:
+            return fast
+        deadline = min(self.last_pose_rx, self.last_accept_rx) + lim.pose_timeout_ns
+        deadline = min(deadline, self.last_ref_rx + lim.reference_timeout_ns)
+        return min(max(deadline - now_ns + 1_000_000, fast), WATCHDOG_MAX_NS)
+
+    # -- formation -----------------------------------------------------------
+    def plan_formation(self, rho, theta, duration):
+        """
+        Plan a change to ``(rho, theta)`` over ``duration`` s; ValueError if unusable.
+
+        Before the first controlled pose the change is a jump; afterwards a smooth
+        (quintic) change starting at the last pose stamp, whose whole path is
+        validated (:func:`~.validation.check_formation_path`).  Changes nothing.
+        """
+        rho, theta = float(rho), float(theta)
+        if self.prev_stamp is None:
+            return FormationPlan(rho, theta)
+        duration = float(duration)
+        t0 = to_s(self.prev_stamp)
+        coeffs = self.schedule.plan(rho, theta, t0, duration)
+        check.check_formation_path(FormationSchedule.path(coeffs, duration))
+        return FormationPlan(rho, theta, coeffs, t0, duration)
+
+    def apply_formation(self, plan):
+        """Install a :class:`FormationPlan` (the node sets a jump on its controller)."""
+        if plan.jump:
+            self.schedule.jump(plan.rho, plan.theta)
+        else:
+            self.schedule.apply(plan.coeffs, plan.rho, plan.theta, plan.t0, plan.duration)
