@@ -45,8 +45,15 @@
       initialization: zero      # pi_1(0) = pi_2(0) = 0, as printed
       velocity_limit: 0.0       # m/s, saturation of pi_2/delta; 0 = none (not printed)
     rbf:                        # 13 hidden nodes, identical for k = 1, 2, eq. (17)
+      input: paper              # x_hat = (x, y, phi, v1_hat, v2_hat) as printed (notes, item 15)
       centers: [-6.0, -5.0, -4.0, -3.0, -2.0, -1.0, 0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0]
       widths: [5.0, 5.0, 5.0, 5.0, 5.0, 5.0, 5.0, 5.0, 5.0, 5.0, 5.0, 5.0, 5.0]
+      # Not in the paper: the grid of the translation-invariant input `body_velocity`
+      # (x_hat = (v1_hat, v2_hat), notes item 15); used only when input is body_velocity.
+      linear_centers: [-1.0, -0.5, 0.0, 0.5, 1.0, 1.5, 2.0]   # m/s
+      angular_centers: [-1.0, -0.5, 0.0, 0.5, 1.0]            # rad/s
+      linear_width: 0.5         # m/s
+      angular_width: 0.5        # rad/s
     controller: proposed        # proposed | comparison
     proposed:                   # eqs. (29)-(33)
       delta: 0.04               # high-gain observer parameter

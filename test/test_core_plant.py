@@ -5,7 +5,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from wmr_formation_ros.core import plant as plant_module
+from wmr_formation_ros.core import kernel
 from wmr_formation_ros.core.geometry import wrap_angle
 from wmr_formation_ros.core.model import force_map_matrix
 from wmr_formation_ros.core.model import kinematics
@@ -48,7 +48,7 @@ def test_default_options(setup):
     assert options == PlantOptions('rk4', 0.001, 'derived', 0.5, 0.8, 2.0, 0.05)
 
 
-@pytest.mark.skipif(plant_module.numba is None, reason='numba not installed')
+@pytest.mark.skipif(not kernel.COMPILED, reason='numba not installed')
 @pytest.mark.parametrize('integrator', ['rk4', 'euler'])
 @pytest.mark.parametrize('force_map', ['derived', 'printed', 'direct'])
 def test_compiled_kernel_matches_numpy(setup, integrator, force_map):
@@ -60,7 +60,7 @@ def test_compiled_kernel_matches_numpy(setup, integrator, force_map):
     U = _voltages(1)
     a = _run(robot, options, poses, U, True)
     b = _run(robot, options, poses, U, False)
-    assert a._kernel is not None and b._kernel is None
+    assert a.compiled and not b.compiled
     np.testing.assert_allclose(a.p, b.p, rtol=0.0, atol=1e-9)
     np.testing.assert_allclose(a.v, b.v, rtol=0.0, atol=1e-9)
     assert a.t == pytest.approx(1.0) and b.t == pytest.approx(1.0)
@@ -90,7 +90,7 @@ def test_numpy_path_matches_model(setup):
 def test_saturation_per_wheel(setup, compiled):
     """Each wheel is clipped to the limit on its own; NaN and +-inf become 0 V."""
     robot, options, poses = setup
-    if compiled and plant_module.numba is None:
+    if compiled and not kernel.COMPILED:
         pytest.skip('numba not installed')
     plant = TeamPlant(robot, options, poses, 24.0, use_compiled=compiled)
     u = np.array([[30.0, -5.0], [-100.0, 100.0], [np.nan, 3.0], [np.inf, -np.inf]])
@@ -123,7 +123,7 @@ def test_rk4_and_euler_converge(setup):
     robot, options, poses = setup
     options = replace(options, friction_coulomb=0.0, disturbance_frequency=2.0)
     U = _voltages(2, scale=20.0)
-    compiled = plant_module.numba is not None
+    compiled = kernel.COMPILED
     ref = _run(robot, replace(options, dt=2.5e-4), poses, U, compiled)
     ref_state = np.concatenate([ref.p, ref.v], axis=1)
     errors = {}

@@ -4,13 +4,21 @@ Formation controllers: the proposed law (13), (29)-(33) and the comparison (60)-
 Both run the high-gain observer (21)-(24) on the formation output (9), an RBF
 network (16)-(17) with adaptive law (31) and a robust term ``H alpha_M_hat`` with
 adaptive law (32).  Adaptive laws are integrated with forward Euler over the real
-time step.  Every array is ``(N, ...)``; one instance controls N followers.
+time step.  Every array is ``(N, ...)``; one instance controls N followers, each
+with its own row of gains (:attr:`FormationController.table`), so a batch of
+candidate gain sets is one controller.
+
+Two implementations compute the same step: the compiled kernel
+(:func:`.kernel.control_step`, used when numba is available) and the readable,
+vectorized numpy form of this module (:meth:`FormationController.step_numpy`),
+which is the reference in the tests and the fallback on a computer without numba.
 """
 
 from dataclasses import dataclass
 
 import numpy as np
 
+from . import kernel as K
 from .formation import drift, formation_rate_matrix, validate_formation
 from .geometry import unwrap_towards
 from .model import RobotParameters
@@ -139,6 +147,7 @@ class ObserverOptions:
                    float(_positive(params, prefix + 'velocity_limit', allow_zero=True)))
 
 
+
 @dataclass
 class ControlOutput:
     """What one control step computed, per follower (for publishing and metrics)."""
@@ -154,17 +163,6 @@ class ControlOutput:
     alpha_m: np.ndarray        # (N, 2) alpha_M_hat
 
 
-def inv2(A):
-    """Inverse of a stack of 2x2 matrices (N, 2, 2)."""
-    det = A[..., 0, 0] * A[..., 1, 1] - A[..., 0, 1] * A[..., 1, 0]
-    inv = np.empty_like(A)
-    inv[..., 0, 0] = A[..., 1, 1]
-    inv[..., 0, 1] = -A[..., 0, 1]
-    inv[..., 1, 0] = -A[..., 1, 0]
-    inv[..., 1, 1] = A[..., 0, 0]
-    return inv / det[..., None, None]
-
-
 def matvec(A, x):
     """Batched ``A @ x`` for (N, 2, 2) and (N, 2)."""
     out = np.empty(A.shape[:-1])
@@ -173,18 +171,84 @@ def matvec(A, x):
     return out
 
 
+def gain_table(gains, kind, nominal, voltage_limit, observer, n=1):
+    """
+    One row of :mod:`.kernel`'s gain table per robot, from one gain set.
+
+    Parameters
+    ----------
+    gains : ProposedGains or ComparisonGains
+    kind : {'proposed', 'comparison'}
+    nominal : RobotParameters
+        Model of the decoupling matrix ``D_hat`` (13) and of ``b`` in (60).
+    voltage_limit : float
+        V, per-wheel saturation.
+    observer : ObserverOptions
+    n : int
+        Number of identical rows.
+
+    Returns
+    -------
+    numpy.ndarray, (n, kernel.N_GAINS)
+    """
+    row = np.zeros(K.N_GAINS)
+    g = gains
+    row[K.G_LAW] = K.LAW_PROPOSED if kind == 'proposed' else K.LAW_COMPARISON
+    row[K.G_DELTA], row[K.G_GAMMA1] = g.delta, g.gamma_1
+    if kind == 'proposed':
+        row[[K.G_KP1, K.G_KP2]] = g.k_p
+        row[[K.G_LP1, K.G_LP2]] = g.lambda_p
+    else:
+        row[K.G_K1], row[K.G_K2] = g.k_1, g.k_2
+        row[K.G_NN_SIGN] = g.nn_sign
+        row[K.G_GENERALIZED] = 1.0 if g.input_map == 'generalized' else 0.0
+    row[[K.G_GW1, K.G_GW2]] = g.gamma_w
+    row[[K.G_SW1, K.G_SW2]] = g.sigma_w
+    row[K.G_GA] = g.gamma_alpha
+    row[[K.G_OM1, K.G_OM2]] = g.omega
+    row[[K.G_EPS1, K.G_EPS2]] = g.eps_alpha
+    row[[K.G_AM01, K.G_AM02]] = g.alpha_m0
+    row[K.G_VLIM] = voltage_limit
+    row[K.G_OBS_VLIM] = observer.velocity_limit
+    row[K.G_OBS_EULER] = 1.0 if observer.discretization == 'euler' else 0.0
+    row[K.G_OBS_ZERO_INIT] = 1.0 if observer.initialization == 'zero' else 0.0
+    row[K.G_B] = nominal.b
+    # constant part of D_hat^{-1} = B_bar^{-1} M_bar J^{-1} / K_1 (12), (13)
+    row[[K.G_IG00, K.G_IG01, K.G_IG10, K.G_IG11]] = (
+        np.linalg.solve(nominal.B_bar, nominal.M_bar) / nominal.K1).reshape(-1)
+    return np.tile(row, (n, 1))
+
+
 class FormationController:
     """
-    State and shared machinery of both control laws for N followers.
+    State and step of N followers, each with its own gains.
 
-    ``rho``, ``theta`` (N,) are the formation vectors; ``nominal`` the model the
-    controller believes (used for the decoupling matrix of the proposed law).
+    Parameters
+    ----------
+    gains : ProposedGains or ComparisonGains
+        The gain set (of every robot unless ``table`` is given).
+    nominal : RobotParameters
+        The model the controller believes (decoupling matrix of the proposed law).
+    rbf : RBFBasis
+        Network basis, shared by all robots (widths may differ per robot through
+        ``inv_width_sq``).
+    observer : ObserverOptions
+    voltage_limit : float
+        V.
+    rho, theta : array_like, (N,)
+        Formation vectors (m, rad).
+    table : numpy.ndarray, (N, kernel.N_GAINS), optional
+        Per-robot gains (a batch of candidates); overrides ``gains`` row by row.
+    inv_width_sq : numpy.ndarray, (N, l, D), optional
+        Per-robot RBF widths as ``1 / c^2``.
+    compiled : bool, optional
+        Use the compiled kernel (default: when numba is available).
     """
 
     name = None
 
     def __init__(self, gains, nominal: RobotParameters, rbf: RBFBasis, observer: ObserverOptions,
-                 voltage_limit, rho, theta):
+                 voltage_limit, rho, theta, table=None, inv_width_sq=None, compiled=None):
         self.gains = gains
         self.nominal = nominal
         self.rbf = rbf
@@ -194,33 +258,56 @@ class FormationController:
         validate_formation(self.rho, self.theta)
         n = self.rho.shape[0]
         self.n = n
-        self.observer = HighGainObserver(n, gains.delta, gains.gamma_1, observer.discretization,
+        self.table = (gain_table(gains, self.name, nominal, voltage_limit, observer, n)
+                      if table is None else np.ascontiguousarray(table, dtype=float))
+        if self.table.shape != (n, K.N_GAINS):
+            raise ValueError(f'gain table must be ({n}, {K.N_GAINS}), got {self.table.shape}')
+        self.inv_width_sq = np.ascontiguousarray(
+            np.broadcast_to(rbf.inv_width_sq, (n,) + rbf.inv_width_sq.shape)
+            if inv_width_sq is None else inv_width_sq, dtype=float)
+        self.observer = HighGainObserver(n, self.table[:, K.G_DELTA],
+                                         self.table[:, K.G_GAMMA1], observer.discretization,
                                          observer.initialization, observer.velocity_limit)
         self.w = np.zeros((n, 2, rbf.size))
         self.alpha = np.tile(gains.alpha_m_initial, (n, 1))
         self.heading = np.zeros(n)
         self._have_heading = np.zeros(n, dtype=bool)
         self.formation_rates = np.zeros((n, 4))  # rho_dot, theta_dot, rho_ddot, theta_ddot
-        # constant part of D_hat^{-1} = B_bar^{-1} M_bar J^{-1} / K_1 (12), (13)
-        self._input_gain = np.linalg.solve(nominal.B_bar, nominal.M_bar) / nominal.K1
-        self._gamma_w = gains.gamma_w[None, :, None]
-        self._sigma_w = gains.sigma_w[None, :, None]
+        self.compiled = K.COMPILED if compiled is None else bool(compiled and K.COMPILED)
+        self._ref = np.empty((n, 6))
+        self._dt = np.empty(n)
 
     @property
     def formation_moving(self):
         """Return True while any formation vector changes (non-zero q_dot or q_ddot)."""
         return bool(self.formation_rates.any())
 
+    def set_formation(self, rho, theta, rates=None):
+        """
+        Set the formation vectors (m, rad; (N,) or scalars) and their rates.
+
+        ``rates`` (N, 4) = ``(rho_dot, theta_dot, rho_ddot, theta_ddot)``; zero when
+        omitted (a constant formation).
+        """
+        rho = np.broadcast_to(np.asarray(rho, dtype=float), (self.n,))
+        theta = np.broadcast_to(np.asarray(theta, dtype=float), (self.n,))
+        validate_formation(rho, theta)
+        self.rho[:] = rho
+        self.theta[:] = theta
+        self.formation_rates[:] = 0.0 if rates is None else np.broadcast_to(
+            np.asarray(rates, dtype=float), (self.n, 4))
+
     def adopt_state(self, old, keep_observer=True):
         """
         Take over the state of controller ``old`` (after a live parameter change).
 
         Keeps NN weights, ``alpha_M``, the unwrapped heading and formation rates when
-        the law and the RBF size are the same; the observer state too unless
+        the law and the RBF basis are the same; the observer state too unless
         ``keep_observer`` is False (a new formation vector changes the observed
         output). Returns False, keeping a fresh state, when the laws differ.
         """
-        if type(old) is not type(self) or old.w.shape != self.w.shape:
+        if type(old) is not type(self) or old.w.shape != self.w.shape \
+                or old.rbf.mode != self.rbf.mode:
             return False
         self.w[...] = old.w
         self.alpha[...] = old.alpha
@@ -265,103 +352,72 @@ class FormationController:
             self.w[mask] = 0.0
             self.alpha[mask] = self.gains.alpha_m_initial
 
-    def _heading(self, yaw):
-        unwrapped = unwrap_towards(self.heading, yaw)
-        if not self._have_heading.all():
-            fresh = ~self._have_heading
-            unwrapped[fresh] = yaw[fresh]
-            self._have_heading[:] = True
-        self.heading = unwrapped
-        return unwrapped
-
-    def _observe(self, pose, dt):
-        """
-        Observer and velocity estimate (24) with continuous heading.
-
-        Returns the pose with unwrapped heading, ``z`` (9), ``z_dot_hat`` (23),
-        ``J^{-1}`` (10), ``v_hat`` (24), :attr:`formation_moving` and the
-        trigonometric terms ``(cos phi, sin phi, rho cos psi, rho sin psi)``,
-        ``psi = phi + theta``, that the output, the Jacobian and the drift share
-        (computed once per step, with the operations of :func:`.output`,
-        :func:`.jacobian` and :func:`inv2`, so the results are bit-identical).
-        """
-        n = self.n
-        p = np.array(pose, dtype=float).reshape(n, 3)
-        phi = self._heading(p[:, 2])
-        p[:, 2] = phi
-        rho = self.rho
-        psi = phi + self.theta
-        c_phi, s_phi = np.cos(phi), np.sin(phi)
-        rc, rs = rho * np.cos(psi), rho * np.sin(psi)
-        z = np.empty((n, 2))                                     # (9)
-        z[:, 0] = p[:, 0] + rc
-        z[:, 1] = p[:, 1] + rs
-        z_dot_hat = self.observer.update(z, dt)
-        # J = [[cos phi, -rho sin psi], [sin phi, rho cos psi]] (10); det J = rho cos theta
-        Jinv = np.empty((n, 2, 2))
-        Jinv[:, 0, 0] = rc
-        Jinv[:, 0, 1] = rs
-        Jinv[:, 1, 0] = -s_phi
-        Jinv[:, 1, 1] = c_phi
-        Jinv /= (c_phi * rc + rs * s_phi)[:, None, None]
-        rate = z_dot_hat
-        moving = self.formation_moving
-        if moving:
-            R = formation_rate_matrix(p, rho, self.theta)
-            rate = z_dot_hat - matvec(R, self.formation_rates[:, :2])
-        v_hat = matvec(Jinv, rate)
-        return p, z, z_dot_hat, Jinv, v_hat, moving, (c_phi, s_phi, rc, rs)
-
-    def _features(self, p, v_hat):
-        """RBF features (17) at ``x_hat = (p, v_hat)`` and the network output (16)."""
-        x = np.empty((self.n, 5))
-        x[:, :3] = p
-        x[:, 3:] = v_hat
-        xi = self.rbf(x)
-        return xi, np.einsum('nkl,nl->nk', self.w, xi)
-
-    def _adapt(self, xi, signal, H, dt):
-        """Euler step of (31) and (32) driven by ``signal`` (e_f_hat or z_2_hat)."""
-        g = self.gains
-        if dt <= 0.0:
-            return
-        self.w += dt * self._gamma_w * (xi[:, None, :] * signal[:, :, None]
-                                        - self._sigma_w * self.w)
-        self.alpha += dt * g.gamma_alpha * (H * signal - g.omega * (self.alpha - g.alpha_m0))
-
-    def _finish(self, u_cmd, p, z, e, z_dot_hat, v_hat, signal):
-        lim = self.voltage_limit
-        u = np.minimum(np.maximum(u_cmd, -lim), lim)  # np.clip without its Python wrapper
-        finite = np.isfinite(u_cmd)
-        if not finite.all():  # a non-finite command (NaN or inf) never reaches a motor
-            u[~finite.all(axis=1)] = 0.0
-        w = self.w
-        return ControlOutput(u=u, u_commanded=u_cmd, z=z, e=e, z_dot_hat=z_dot_hat, v_hat=v_hat,
-                             error_signal=signal, w_norm=np.sqrt(np.add.reduce(w * w, axis=2)),
-                             alpha_m=self.alpha.copy())
+    def _reference(self, z_d, z_d_dot, z_d_ddot):
+        ref = self._ref
+        ref[:, 0:2] = z_d
+        ref[:, 2:4] = z_d_dot
+        ref[:, 4:6] = z_d_ddot
+        return ref
 
     def step(self, pose, z_d, z_d_dot, z_d_ddot, dt):
         """
-        Compute voltages from measured poses (N, 3) and the leader reference.
+        Compute voltages from measured poses and the leader reference.
 
-        A robot whose pose (or the reference) is not finite keeps its observer,
-        heading and adaptive state untouched and gets zero voltage: one corrupted
-        measurement never poisons the state nor reaches a motor.
+        Parameters
+        ----------
+        pose : array_like, (N, 3)
+            Measured ``(x, y, phi)`` (m, m, rad; the yaw may be wrapped).
+        z_d, z_d_dot, z_d_ddot : array_like, (2,) or (N, 2)
+            Leader position (m) and its first two derivatives (m/s, m/s^2).
+        dt : float or array_like (N,)
+            s since the previous step (0 on the first).
+
+        Returns
+        -------
+        ControlOutput
+            A robot whose pose (or reference) is not finite keeps its observer,
+            heading and adaptive state untouched and gets zero voltage (its other
+            outputs are NaN): one corrupted measurement never poisons the state nor
+            reaches a motor.
         """
-        pose = np.asarray(pose, dtype=float).reshape(self.n, 3)
-        valid = np.isfinite(pose).all(axis=1)
-        if not (np.isfinite(z_d).all() and np.isfinite(z_d_dot).all()
-                and np.isfinite(z_d_ddot).all()):
-            valid[:] = False
+        if not self.compiled:
+            return self.step_numpy(pose, z_d, z_d_dot, z_d_ddot, dt)
+        n = self.n
+        pose = np.ascontiguousarray(pose, dtype=float).reshape(n, 3)
+        ref = self._reference(z_d, z_d_dot, z_d_ddot)
+        self._dt[:] = dt
+        obs = self.observer
+        out = [np.empty((n, 2)) for _ in range(8)]
+        valid = np.empty(n, dtype=np.bool_)
+        K.control_step(pose, ref, self._dt, self.table, self.rho, self.theta,
+                       self.formation_rates, self.rbf.centers, self.inv_width_sq, self.rbf.code,
+                       obs.pi1, obs.pi2, obs.initialized, self.heading, self._have_heading,
+                       self.w, self.alpha, *out, valid)
+        u, u_cmd, z, e, z_dot_hat, v_hat, signal, w_norm = out
+        return ControlOutput(u=u, u_commanded=u_cmd, z=z, e=e, z_dot_hat=z_dot_hat,
+                             v_hat=v_hat, error_signal=signal, w_norm=w_norm,
+                             alpha_m=self.alpha.copy())
+
+    # ---- the readable numpy reference --------------------------------------------------------
+
+    def step_numpy(self, pose, z_d, z_d_dot, z_d_ddot, dt):
+        """:meth:`step` in vectorized numpy (the reference; the fallback without numba)."""
+        n = self.n
+        pose = np.array(pose, dtype=float).reshape(n, 3)
+        ref = self._reference(z_d, z_d_dot, z_d_ddot).copy()
+        dt = np.broadcast_to(np.asarray(dt, dtype=float), (n,)).copy()
+        valid = np.isfinite(pose).all(axis=1) & np.isfinite(ref).all(axis=1)
         if valid.all():
-            return self._law(pose, z_d, z_d_dot, z_d_ddot, dt)
+            return self._law(pose, ref, dt)
         bad = ~valid
         saved = [(obj, name, getattr(obj, name)[bad].copy()) for obj, name in self._state_slots()]
-        out = self._law(np.where(valid[:, None], pose, 0.0), np.nan_to_num(z_d),
-                        np.nan_to_num(z_d_dot), np.nan_to_num(z_d_ddot), dt)
+        out = self._law(np.where(valid[:, None], pose, 0.0), np.where(valid[:, None], ref, 0.0),
+                        dt)
         for obj, name, rows in saved:
             getattr(obj, name)[bad] = rows
         out.u[bad] = 0.0
+        for arr in (out.u_commanded, out.z, out.e, out.z_dot_hat, out.v_hat, out.error_signal):
+            arr[bad] = np.nan
         out.alpha_m[bad] = self.alpha[bad]
         out.w_norm[bad] = np.linalg.norm(self.w[bad], axis=2)
         return out
@@ -372,7 +428,73 @@ class FormationController:
         return ((obs, 'pi1'), (obs, 'pi2'), (obs, 'initialized'), (self, 'heading'),
                 (self, '_have_heading'), (self, 'w'), (self, 'alpha'))
 
-    def _law(self, pose, z_d, z_d_dot, z_d_ddot, dt):
+    def _heading(self, yaw):
+        unwrapped = unwrap_towards(self.heading, yaw)
+        fresh = ~self._have_heading
+        unwrapped[fresh] = yaw[fresh]
+        self._have_heading[:] = True
+        self.heading = unwrapped
+        return unwrapped
+
+    def _observe(self, pose, dt):
+        """
+        Observer and velocity estimate (24) with continuous heading.
+
+        Returns the pose with unwrapped heading, ``z`` (9), ``z_dot_hat`` (23),
+        ``J^{-1}`` (10), ``v_hat`` (24) and ``cos phi``, ``sin phi``.
+        """
+        p = pose.copy()
+        p[:, 2] = self._heading(p[:, 2])
+        phi = p[:, 2]
+        z = np.empty((self.n, 2))                                 # (9)
+        psi = phi + self.theta
+        z[:, 0] = p[:, 0] + self.rho * np.cos(psi)
+        z[:, 1] = p[:, 1] + self.rho * np.sin(psi)
+        z_dot_hat = self.observer.update(z, dt)
+        c_phi, s_phi = np.cos(phi), np.sin(phi)
+        rc, rs = self.rho * np.cos(psi), self.rho * np.sin(psi)
+        # J = [[cos phi, -rho sin psi], [sin phi, rho cos psi]] (10); det J = rho cos theta
+        Jinv = np.empty((self.n, 2, 2))
+        Jinv[:, 0, 0] = rc
+        Jinv[:, 0, 1] = rs
+        Jinv[:, 1, 0] = -s_phi
+        Jinv[:, 1, 1] = c_phi
+        Jinv /= (c_phi * rc + rs * s_phi)[:, None, None]
+        rate = z_dot_hat - matvec(formation_rate_matrix(p, self.rho, self.theta),
+                                  self.formation_rates[:, :2])
+        return p, z, z_dot_hat, Jinv, matvec(Jinv, rate), c_phi, s_phi
+
+    def _network(self, p, v_hat, c_phi, s_phi):
+        """RBF features (17) and the network output (16), in the frame of the law's error."""
+        xi = self.rbf(self.rbf.inputs(p, v_hat), self.inv_width_sq)
+        return xi, np.einsum('nkl,nl->nk', self.w, xi)
+
+    def _adapt(self, xi, signal, H, dt):
+        """Euler step of (31) and (32) driven by ``signal`` (e_f_hat or z_2_hat)."""
+        t = self.table
+        live = dt > 0.0
+        step = np.where(live, dt, 0.0)
+        gw = (step[:, None] * t[:, [K.G_GW1, K.G_GW2]])[:, :, None]
+        sw = t[:, [K.G_SW1, K.G_SW2]][:, :, None]
+        nn_signal = self._network_signal(signal)
+        self.w += gw * (xi[:, None, :] * nn_signal[:, :, None] - sw * self.w)
+        self.alpha += (step * t[:, K.G_GA])[:, None] * (
+            H * signal - t[:, [K.G_OM1, K.G_OM2]] * (self.alpha - t[:, [K.G_AM01, K.G_AM02]]))
+
+    def _network_signal(self, signal):
+        return signal
+
+    def _finish(self, u_cmd, z, e, z_dot_hat, v_hat, signal):
+        lim = self.table[:, K.G_VLIM][:, None]
+        u = np.minimum(np.maximum(u_cmd, -lim), lim)
+        finite = np.isfinite(u_cmd).all(axis=1)
+        u[~finite] = 0.0   # a non-finite command (NaN or inf) never reaches a motor
+        w = self.w
+        return ControlOutput(u=u, u_commanded=u_cmd, z=z, e=e, z_dot_hat=z_dot_hat, v_hat=v_hat,
+                             error_signal=signal, w_norm=np.sqrt(np.sum(w * w, axis=2)),
+                             alpha_m=self.alpha.copy())
+
+    def _law(self, pose, ref, dt):
         raise NotImplementedError
 
 
@@ -381,31 +503,37 @@ class ProposedController(FormationController):
 
     name = 'proposed'
 
-    def _law(self, pose, z_d, z_d_dot, z_d_ddot, dt):
-        """One control period; ``z_d*`` are (2,) or (N, 2) leader position derivatives."""
-        g = self.gains
-        p, z, z_dot_hat, Jinv, v_hat, moving, trig = self._observe(pose, dt)
-        e = z - z_d
-        e_dot_hat = z_dot_hat - z_d_dot                          # (33)
+    def _law(self, pose, ref, dt):
+        """One control period of the numpy reference."""
+        t = self.table
+        k_p, lam = t[:, [K.G_KP1, K.G_KP2]], t[:, [K.G_LP1, K.G_LP2]]
+        eps = t[:, [K.G_EPS1, K.G_EPS2]]
+        p, z, z_dot_hat, Jinv, v_hat, c_phi, s_phi = self._observe(pose, dt)
+        self._rot = (c_phi, s_phi)
+        e = z - ref[:, 0:2]
+        e_dot_hat = z_dot_hat - ref[:, 2:4]                      # (33)
         tanh_e = np.tanh(e)
-        ef_hat = e_dot_hat + g.lambda_p * tanh_e                 # (29)
-        xi, nn = self._features(p, v_hat)                        # (17) at x_hat, (16)
-        H = np.tanh(ef_hat / g.eps_alpha)
-        sech2 = 1.0 - tanh_e ** 2
-        eta = (z_d_ddot - g.k_p * ef_hat - g.lambda_p * sech2 * e_dot_hat - nn
+        ef_hat = e_dot_hat + lam * tanh_e                        # (29)
+        xi, nn = self._network(p, v_hat, c_phi, s_phi)           # (17) at x_hat, (16)
+        if self.rbf.code == K.INPUT_BODY:   # body-frame output rotated into the world frame
+            nn = np.stack([c_phi * nn[:, 0] - s_phi * nn[:, 1],
+                           s_phi * nn[:, 0] + c_phi * nn[:, 1]], axis=1)
+        H = np.tanh(ef_hat / eps)
+        eta = (ref[:, 4:6] - k_p * ef_hat - lam * (1.0 - tanh_e ** 2) * e_dot_hat - nn
                - H * self.alpha)                                 # (30)
-        if moving:
-            q = self.formation_rates
-            a = drift(p, v_hat, self.rho, self.theta, q[:, 0], q[:, 1], q[:, 2], q[:, 3])
-        else:  # L_f^2 h of (12) as drift() computes it, from the shared trigonometric terms
-            c_phi, s_phi, rc, rs = trig
-            v1, v2 = v_hat[:, 0], v_hat[:, 1]
-            a = np.empty((self.n, 2))
-            a[:, 0] = v2 * (-s_phi * v1 - rc * v2)
-            a[:, 1] = v2 * (c_phi * v1 - rs * v2)
-        u_cmd = matvec(self._input_gain @ Jinv, eta - a)         # (13), D_hat^{-1}(eta - L_f^2 h)
-        self._adapt(xi, ef_hat, H, dt)                            # (31), (32)
-        return self._finish(u_cmd, p, z, e, z_dot_hat, v_hat, ef_hat)
+        q = self.formation_rates
+        a = drift(p, v_hat, self.rho, self.theta, q[:, 0], q[:, 1], q[:, 2], q[:, 3])
+        ig = t[:, K.G_IG00:K.G_IG11 + 1].reshape(-1, 2, 2)
+        u_cmd = matvec(ig @ Jinv, eta - a)                       # (13), D_hat^{-1}(eta - L_f^2 h)
+        self._adapt(xi, ef_hat, H, dt)                           # (31), (32)
+        return self._finish(u_cmd, z, e, z_dot_hat, v_hat, ef_hat)
+
+    def _network_signal(self, signal):
+        if self.rbf.code != K.INPUT_BODY:
+            return signal
+        c, s = self._rot   # the world-frame error seen in the body frame: Rot(phi)^T e_f
+        return np.stack([c * signal[:, 0] + s * signal[:, 1],
+                         -s * signal[:, 0] + c * signal[:, 1]], axis=1)
 
 
 class ComparisonController(FormationController):
@@ -413,34 +541,58 @@ class ComparisonController(FormationController):
 
     name = 'comparison'
 
-    def _law(self, pose, z_d, z_d_dot, z_d_ddot, dt):
+    def _law(self, pose, ref, dt):
         """One control period (the law uses no leader velocity feedforward)."""
-        g = self.gains
-        p, z, z_dot_hat, Jinv, v_hat, _, _ = self._observe(pose, dt)
-        z1 = z - z_d
+        t = self.table
+        p, z, z_dot_hat, Jinv, v_hat, c_phi, s_phi = self._observe(pose, dt)
+        z1 = z - ref[:, 0:2]
         Jz1 = matvec(Jinv, z1)
-        alpha_1 = -g.k_1 * Jz1                                   # (61)
-        z2_hat = v_hat - alpha_1
-        xi, nn = self._features(p, v_hat)
-        H = np.tanh(z2_hat / g.eps_alpha)
-        nu = -Jz1 - g.k_2 * z2_hat + g.nn_sign * nn - H * self.alpha  # (60)
-        if g.input_map == 'generalized':
-            b = self.nominal.b
-            u_cmd = np.stack([nu[:, 0] + nu[:, 1] / b, nu[:, 0] - nu[:, 1] / b], axis=-1)
-        else:
-            u_cmd = nu
+        z2_hat = v_hat + t[:, [K.G_K1]] * Jz1                    # z_2 = v - alpha_1, (61)
+        xi, nn = self._network(p, v_hat, c_phi, s_phi)           # pseudo-velocity coordinates
+        H = np.tanh(z2_hat / t[:, [K.G_EPS1, K.G_EPS2]])
+        nu = (-Jz1 - t[:, [K.G_K2]] * z2_hat + t[:, [K.G_NN_SIGN]] * nn
+              - H * self.alpha)                                  # (60)
+        b = t[:, K.G_B]
+        generalized = np.stack([nu[:, 0] + nu[:, 1] / b, nu[:, 0] - nu[:, 1] / b], axis=-1)
+        u_cmd = np.where(t[:, [K.G_GENERALIZED]] != 0.0, generalized, nu)
         self._adapt(xi, z2_hat, H, dt)
-        return self._finish(u_cmd, p, z, z1, z_dot_hat, v_hat, z2_hat)
+        return self._finish(u_cmd, z, z1, z_dot_hat, v_hat, z2_hat)
 
 
-def build_controller(params, rho, theta, kind=None):
-    """Build the configured controller from dotted parameters (one node's view)."""
+CONTROLLER_CLASSES = {'proposed': ProposedController, 'comparison': ComparisonController}
+
+
+def build_gains(params, kind):
+    """Validated gain set of law ``kind`` from dotted parameters."""
+    return (ProposedGains if kind == 'proposed' else ComparisonGains).from_params(params)
+
+
+def build_controller(params, rho, theta, kind=None, compiled=None):
+    """
+    Build the configured controller from dotted parameters (one node's view).
+
+    Parameters
+    ----------
+    params : dict
+        Dotted parameters as a node sees them (``controller``, ``proposed.*`` or
+        ``comparison.*``, ``robot.*``, ``rbf.*``, ``observer.*``, ``voltage_limit``).
+    rho, theta : array_like, (N,)
+        Formation vectors of the N followers this instance controls (m, rad).
+    kind : {'proposed', 'comparison'}, optional
+        Overrides ``params['controller']``.
+    compiled : bool, optional
+        Force the compiled kernel (True) or the numpy reference (False).
+
+    Returns
+    -------
+    FormationController
+    """
     kind = str(params['controller']) if kind is None else kind
     if kind not in CONTROLLERS:
         raise ValueError(f"parameter 'controller' must be one of {CONTROLLERS}, not {kind!r}")
-    gains = (ProposedGains if kind == 'proposed' else ComparisonGains).from_params(params)
-    cls = ProposedController if kind == 'proposed' else ComparisonController
+    gains = build_gains(params, kind)
     limit = float(_positive(params, 'voltage_limit'))
-    rbf = RBFBasis(params['rbf.centers'], params['rbf.widths'])
-    return cls(gains, RobotParameters.from_params(params), rbf,
-               ObserverOptions.from_params(params), limit, rho, theta)
+    return CONTROLLER_CLASSES[kind](gains, RobotParameters.from_params(params),
+                                    RBFBasis.from_params(params),
+                                    ObserverOptions.from_params(params), limit, rho, theta,
+                                    compiled=compiled)

@@ -117,28 +117,42 @@ class HighGainObserver:
 
     def update(self, z, dt):
         """
-        Advance by ``dt`` with the new measurement ``z`` (N, 2); return ``z_dot_hat``.
+        Advance by ``dt`` (s; scalar or per robot (N,)) with measurement ``z`` (N, 2).
 
-        A robot seen for the first time is initialized instead of advanced.
+        Returns ``z_dot_hat``.  A robot seen for the first time is initialized
+        instead of advanced; a robot with ``dt <= 0`` keeps its state.
         """
         any_fresh = not self.initialized.all()
         if any_fresh:
             fresh = ~self.initialized
             self.reset(z, fresh)
-        if dt > 0.0:
-            if self.discretization == 'euler':
-                k = dt / self.delta[:, None]
-                pi1 = self.pi1 + k * self.pi2
-                pi2 = self.pi2 + k * (-self.gamma_1[:, None] * self.pi2 - self.pi1 + z)
-            else:
-                self._matrices(dt)
+        dt = np.asarray(dt, dtype=float)
+        uniform = dt.ndim == 0 or bool(np.all(dt == dt.flat[0]))
+        step = float(dt.flat[0]) if uniform else None
+        if step is not None and step <= 0.0:
+            return self.rate()
+        if self.discretization == 'euler':
+            k = ((np.maximum(dt, 0.0) if step is None else step) / self.delta)[:, None]
+            pi1 = self.pi1 + k * self.pi2
+            pi2 = self.pi2 + k * (-self.gamma_1[:, None] * self.pi2 - self.pi1 + z)
+        else:
+            if step is not None:
+                self._matrices(step)
                 p00, p01, g0, p10, p11, g1 = self._columns
-                pi1 = p00 * self.pi1 + p01 * self.pi2 + g0 * z
-                pi2 = p10 * self.pi1 + p11 * self.pi2 + g1 * z
-            if any_fresh:  # freshly initialized robots keep their initial state
-                pi1[fresh] = self.pi1[fresh]
-                pi2[fresh] = self.pi2[fresh]
-            self.pi1, self.pi2 = pi1, pi2
+            else:
+                Phi, Gamma = zoh_matrices(self.delta, self.gamma_1, np.maximum(dt, 0.0))
+                p00, p01, g0 = Phi[:, 0, 0, None], Phi[:, 0, 1, None], Gamma[:, 0, None]
+                p10, p11, g1 = Phi[:, 1, 0, None], Phi[:, 1, 1, None], Gamma[:, 1, None]
+            pi1 = p00 * self.pi1 + p01 * self.pi2 + g0 * z
+            pi2 = p10 * self.pi1 + p11 * self.pi2 + g1 * z
+        if step is None:  # robots without a positive step keep their state
+            hold = dt <= 0.0
+            pi1[hold] = self.pi1[hold]
+            pi2[hold] = self.pi2[hold]
+        if any_fresh:  # freshly initialized robots keep their initial state
+            pi1[fresh] = self.pi1[fresh]
+            pi2[fresh] = self.pi2[fresh]
+        self.pi1, self.pi2 = pi1, pi2
         return self.rate()
 
     def rate(self):

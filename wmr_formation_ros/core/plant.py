@@ -4,8 +4,10 @@ Team plant: the true robots, integrated finer than the control period.
 The voltages are held constant over a control period (zero-order hold) while the
 plant (1), (6)-(7) with friction (57) and disturbance (58) is integrated with a
 configurable step (``plant.dt``) and integrator (``rk4`` or the paper's ``euler``).
-The substep loop runs in a numba kernel when numba is installed and in numpy
-otherwise; the two agree to rounding (tested).
+The substep loop runs in the compiled kernel (:func:`.kernel.plant_advance`) when
+numba is installed and in numpy otherwise; the two agree to rounding (tested).
+Every robot has its own row of plant coefficients, so perturbed plants (a
+robustness study) run in one batch.
 """
 
 from dataclasses import dataclass
@@ -13,15 +15,11 @@ import math
 
 import numpy as np
 
+from . import kernel
 from .geometry import quaternion_roundtrip_yaw
-from .model import force_map_matrix, kinematics, reduced_acceleration, RobotParameters
+from .model import force_map_matrix, kinematics, RobotParameters
 
 INTEGRATORS = ('rk4', 'euler')
-
-try:  # optional compiled path for the offline tools and the simulator node
-    import numba
-except ImportError:  # pragma: no cover - exercised when numba is absent
-    numba = None
 
 
 @dataclass(frozen=True)
@@ -96,126 +94,101 @@ class Sensor:
         return measured
 
 
-def _derivative_numpy(robot, force, options, p, v, u, t):
-    F = options.friction_viscous * v + options.friction_coulomb * np.sign(v)
-    tau_d = options.disturbance_amplitude * np.sin(options.disturbance_frequency * t)
-    generalized = (F + tau_d) @ force.T
-    return kinematics(p, v), reduced_acceleration(robot, v, u, generalized)
+def plant_coefficients(robot, options, n=1):
+    """
+    Rows of :mod:`.kernel`'s plant coefficient table for ``n`` identical robots.
+
+    ``[m, I, K_1, 2 K_2 / r^2, m_c d, b, r, viscous, coulomb, amplitude, frequency,
+    map00, map01, map10, map11]`` of (6)-(7), (57)-(58) and the force map.
+    """
+    r = robot
+    force = force_map_matrix(robot, options.force_map)
+    row = np.array([
+        r.m, r.inertia, r.K1, 2.0 * r.K2 / r.r ** 2, r.m_c * r.d, r.b, r.r,
+        options.friction_viscous, options.friction_coulomb,
+        options.disturbance_amplitude, options.disturbance_frequency,
+        force[0, 0], force[0, 1], force[1, 0], force[1, 1]])
+    return np.tile(row, (n, 1))
 
 
-def _advance_numpy(robot, force, options, p, v, u, t0, nsteps, dt):
-    t = t0
-    for _ in range(nsteps):
-        if options.integrator == 'euler':
-            dp, dv = _derivative_numpy(robot, force, options, p, v, u, t)
-            p, v = p + dt * dp, v + dt * dv
-        else:
-            k1p, k1v = _derivative_numpy(robot, force, options, p, v, u, t)
-            k2p, k2v = _derivative_numpy(robot, force, options, p + 0.5 * dt * k1p,
-                                         v + 0.5 * dt * k1v, u, t + 0.5 * dt)
-            k3p, k3v = _derivative_numpy(robot, force, options, p + 0.5 * dt * k2p,
-                                         v + 0.5 * dt * k2v, u, t + 0.5 * dt)
-            k4p, k4v = _derivative_numpy(robot, force, options, p + dt * k3p,
-                                         v + dt * k3v, u, t + dt)
-            p = p + dt / 6.0 * (k1p + 2.0 * k2p + 2.0 * k3p + k4p)
-            v = v + dt / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
-        t = t0 + (_ + 1) * dt
+def _derivative_numpy(c, p, v, u, t):
+    """Vectorized right-hand side of (1), (6)-(7), (57)-(58) (mirrors the kernel)."""
+    col = c.T
+    f = col[7][:, None] * v + col[8][:, None] * np.sign(v)
+    td = (col[9] * np.sin(col[10] * t))[:, None]
+    g0 = col[11] * (f[:, 0] + td[:, 0]) + col[12] * (f[:, 1] + td[:, 0])
+    g1 = col[13] * (f[:, 0] + td[:, 0]) + col[14] * (f[:, 1] + td[:, 0])
+    w = col[4] * v[:, 1]
+    d0 = col[2] * (u[:, 0] + u[:, 1]) / col[6]
+    d1 = col[2] * col[5] * (u[:, 0] - u[:, 1]) / col[6]
+    dv = np.empty_like(v)
+    dv[:, 0] = (d0 - (col[3] * v[:, 0] + w * v[:, 1]) - g0) / col[0]
+    dv[:, 1] = (d1 - (-w * v[:, 0] + col[5] * col[5] * col[3] * v[:, 1]) - g1) / col[1]
+    return kinematics(p, v), dv
+
+
+def _advance_numpy(c, p, v, u, t0, nsteps, dt, rk4):
+    for s in range(nsteps):
+        t = t0 + s * dt
+        k1p, k1v = _derivative_numpy(c, p, v, u, t)
+        if not rk4:
+            p, v = p + dt * k1p, v + dt * k1v
+            continue
+        h = 0.5 * dt
+        k2p, k2v = _derivative_numpy(c, p + h * k1p, v + h * k1v, u, t + h)
+        k3p, k3v = _derivative_numpy(c, p + h * k2p, v + h * k2v, u, t + h)
+        k4p, k4v = _derivative_numpy(c, p + dt * k3p, v + dt * k3v, u, t + dt)
+        p = p + dt / 6.0 * (k1p + 2.0 * k2p + 2.0 * k3p + k4p)
+        v = v + dt / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
     return p, v
 
 
-def _deriv_scalar(c, p0, p1, p2, v0, v1, u0, u1, t, out):
-    """
-    Scalar right-hand side of (1), (6)-(7), (57)-(58) for one robot (numba kernel).
-
-    ``c = [m, I, K_1, 2 K_2 / r^2, m_c d, b, r, viscous, coulomb, amplitude,
-    frequency, map00, map01, map10, map11]``; mirrors :func:`_derivative_numpy`.
-    """
-    f0 = c[7] * v0 + c[8] * np.sign(v0)
-    f1 = c[7] * v1 + c[8] * np.sign(v1)
-    td = c[9] * np.sin(c[10] * t)
-    g0 = c[11] * (f0 + td) + c[12] * (f1 + td)
-    g1 = c[13] * (f0 + td) + c[14] * (f1 + td)
-    w = c[4] * v1
-    d0 = c[2] * (u0 + u1) / c[6]
-    d1 = c[2] * c[5] * (u0 - u1) / c[6]
-    out[0] = v0 * np.cos(p2)
-    out[1] = v0 * np.sin(p2)
-    out[2] = v1
-    out[3] = (d0 - (c[3] * v0 + w * v1) - g0) / c[0]
-    out[4] = (d1 - (-w * v0 + c[5] * c[5] * c[3] * v1) - g1) / c[1]
-
-
-def _advance_scalar(c, p, v, u, t0, nsteps, dt, rk4):
-    """Integrate every robot ``nsteps`` substeps in place (numba kernel)."""
-    k1 = np.empty(5)
-    k2 = np.empty(5)
-    k3 = np.empty(5)
-    k4 = np.empty(5)
-    for i in range(p.shape[0]):
-        x0, x1, x2, x3, x4 = p[i, 0], p[i, 1], p[i, 2], v[i, 0], v[i, 1]
-        u0, u1 = u[i, 0], u[i, 1]
-        for s in range(nsteps):
-            t = t0 + s * dt
-            _deriv_kernel(c, x0, x1, x2, x3, x4, u0, u1, t, k1)
-            if not rk4:
-                x0 += dt * k1[0]
-                x1 += dt * k1[1]
-                x2 += dt * k1[2]
-                x3 += dt * k1[3]
-                x4 += dt * k1[4]
-                continue
-            h = 0.5 * dt
-            _deriv_kernel(c, x0 + h * k1[0], x1 + h * k1[1], x2 + h * k1[2],
-                          x3 + h * k1[3], x4 + h * k1[4], u0, u1, t + h, k2)
-            _deriv_kernel(c, x0 + h * k2[0], x1 + h * k2[1], x2 + h * k2[2],
-                          x3 + h * k2[3], x4 + h * k2[4], u0, u1, t + h, k3)
-            _deriv_kernel(c, x0 + dt * k3[0], x1 + dt * k3[1], x2 + dt * k3[2],
-                          x3 + dt * k3[3], x4 + dt * k3[4], u0, u1, t + dt, k4)
-            e = dt / 6.0
-            x0 += e * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
-            x1 += e * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
-            x2 += e * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
-            x3 += e * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3])
-            x4 += e * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4])
-        p[i, 0], p[i, 1], p[i, 2], v[i, 0], v[i, 1] = x0, x1, x2, x3, x4
-
-
-if numba is not None:
-    _deriv_kernel = numba.njit(cache=True)(_deriv_scalar)
-    _advance_kernel = numba.njit(cache=True)(_advance_scalar)
-else:  # pragma: no cover
-    _deriv_kernel = _advance_kernel = None
+def substeps(duration, plant_dt):
+    """``(nsteps, dt)``: ``duration`` split into ``ceil(duration / plant_dt)`` equal substeps."""
+    nsteps = max(1, math.ceil(duration / plant_dt - 1e-9))
+    return nsteps, duration / nsteps
 
 
 class TeamPlant:
-    """True state of N robots with zero-order-hold voltage input."""
+    """
+    True state of N robots with zero-order-hold voltage input.
+
+    Parameters
+    ----------
+    robot : RobotParameters
+        Physical parameters of every robot (unless ``coefficients`` is given).
+    options : PlantOptions
+    initial_poses : array_like, (N, 3)
+        m, m, rad.
+    voltage_limit : float
+        V, per-wheel saturation.
+    use_compiled : bool
+        Integrate with the compiled kernel when numba is available.
+    coefficients : numpy.ndarray, (N, kernel.N_PLANT), optional
+        Per-robot plant coefficients (:func:`plant_coefficients`), e.g. perturbed plants.
+    """
 
     def __init__(self, robot: RobotParameters, options: PlantOptions, initial_poses,
-                 voltage_limit, use_compiled=True):
+                 voltage_limit, use_compiled=True, coefficients=None):
         self.robot = robot
         self.options = options
         self.voltage_limit = float(voltage_limit)
-        self.force = force_map_matrix(robot, options.force_map)
         self.p = np.array(initial_poses, dtype=float).reshape(-1, 3)
         self.v = np.zeros((self.p.shape[0], 2))
         self.t = 0.0
-        self._kernel = _advance_kernel if use_compiled else None
+        self.compiled = bool(use_compiled and kernel.COMPILED)
         self._rk4 = options.integrator == 'rk4'
-        r = robot
-        self._coeffs = np.array([
-            r.m, r.inertia, r.K1, 2.0 * r.K2 / r.r ** 2, r.m_c * r.d, r.b, r.r,
-            options.friction_viscous, options.friction_coulomb,
-            options.disturbance_amplitude, options.disturbance_frequency,
-            self.force[0, 0], self.force[0, 1], self.force[1, 0], self.force[1, 1]])
+        n = self.p.shape[0]
+        self.coefficients = np.ascontiguousarray(
+            plant_coefficients(robot, options, n) if coefficients is None else coefficients,
+            dtype=float)
+        if self.coefficients.shape != (n, kernel.N_PLANT):
+            raise ValueError(f'plant coefficients must be ({n}, {kernel.N_PLANT})')
 
     @property
     def n_robots(self):
         """Return the number of robots."""
         return self.p.shape[0]
-
-    def saturate(self, u):
-        """Per-wheel actuator saturation ``|u_a| <= voltage_limit``."""
-        return np.clip(u, -self.voltage_limit, self.voltage_limit)
 
     def advance(self, u, duration):
         """
@@ -228,20 +201,15 @@ class TeamPlant:
         if not finite.all():  # a non-finite command (NaN or inf) brakes the wheel
             u = np.where(finite, u, 0.0)
         lim = self.voltage_limit
-        u_applied = np.minimum(np.maximum(u, -lim), lim)  # saturate() without np.clip's wrapper
+        u_applied = np.minimum(np.maximum(u, -lim), lim)
         if duration <= 0.0:
             return u_applied
-        nsteps = max(1, math.ceil(duration / self.options.dt - 1e-9))
-        dt = duration / nsteps
-        if self._kernel is not None:
-            self._kernel(self._coeffs, self.p, self.v, u_applied, self.t, nsteps, dt,
-                         self._rk4)
+        nsteps, dt = substeps(duration, self.options.dt)
+        if self.compiled:
+            kernel.plant_advance(self.coefficients, self.p, self.v, u_applied, self.t, nsteps,
+                                 dt, self._rk4)
         else:
-            self.p, self.v = _advance_numpy(self.robot, self.force, self.options, self.p,
-                                            self.v, u_applied, self.t, nsteps, dt)
+            self.p, self.v = _advance_numpy(self.coefficients, self.p, self.v, u_applied,
+                                            self.t, nsteps, dt, self._rk4)
         self.t += duration
         return u_applied
-
-    def body_twist(self):
-        """Return the true (v_1, v_2) of every robot."""
-        return self.v.copy()

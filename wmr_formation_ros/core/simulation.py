@@ -12,14 +12,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .batch import Member, run as run_batch
 from .config import load_parameter_files, node_parameters, scenario_files, WILDCARD
-from .controllers import build_controller
 from .formation import jacobian, output
-from .leader import build_leader
 from .metrics import compute_metrics
 from .model import RobotParameters
 from .plant import PlantOptions, Sensor, SensorOptions, TeamPlant
-from .timing import to_ns
 
 SIMULATOR_NODE = '/plant_simulator'
 LEADER_NODE = '/virtual_leader'
@@ -144,69 +142,47 @@ class RunResult:
     controller: str
 
 
-def _team_controller(scenario, kind):
-    """One vectorized controller when all followers share their gains."""
-    rho, theta = scenario.formation()
-    views = [scenario.follower_params(n) for n in scenario.robots]
-    strip = [{k: v for k, v in view.items() if not k.startswith('formation.')} for view in views]
-    if any(s != strip[0] for s in strip[1:]):
-        raise ValueError('the offline simulator needs identical gains for all followers '
-                         '(only formation.* may differ)')
-    return build_controller(views[0], rho, theta, kind)
-
-
 def simulate(scenario, controller=None, duration=None, progress=None):
-    """Run the closed loop offline; returns a :class:`RunResult`."""
-    sim_params = scenario.simulator_params()
-    ctrl = _team_controller(scenario, controller)
-    leader = build_leader(scenario.leader_params())
-    world = World(sim_params, scenario.initial_poses())
-    period_ns = to_ns(float(sim_params['control_period']))
+    """
+    Run the closed loop of ``scenario`` offline and record every series.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The team (parameter files merged).
+    controller : {'proposed', 'comparison'}, optional
+        Law of every follower (default: the ``controller`` parameter).
+    duration : float, optional
+        s of simulated time (default ``scenario_duration``).
+    progress : callable, optional
+        ``progress(total_steps)`` -> object with ``update(n)`` and ``close()`` (tqdm).
+
+    Returns
+    -------
+    RunResult
+        ``series`` (leading axis time, sampled at the control period; robots second):
+        ``t`` (K,), ``pose``/``pose_measured`` (K, N, 3), ``u``, ``u_commanded``,
+        ``e`` (true), ``e_measured``, ``z``, ``z_dot``, ``z_dot_hat``, ``v``, ``v_hat``,
+        ``w_norm``, ``alpha_m``, ``error_signal`` (K, N, 2) and ``leader``,
+        ``leader_dot``, ``leader_ddot`` (K, 3); ``metrics`` of
+        :func:`.metrics.compute_metrics`.
+    """
     duration = scenario.duration if duration is None else float(duration)
-    steps = int(round(duration * 1e9 / period_ns))
-    n = len(scenario.robots)
-    keys2 = ('u', 'u_commanded', 'e', 'e_measured', 'z', 'z_dot', 'z_dot_hat', 'v', 'v_hat',
-             'w_norm', 'alpha_m', 'error_signal')
-    series = {k: np.empty((steps, n, 2)) for k in keys2}
-    series.update(t=np.empty(steps), pose=np.empty((steps, n, 3)),
-                  pose_measured=np.empty((steps, n, 3)), leader=np.empty((steps, 3)),
-                  leader_dot=np.empty((steps, 3)), leader_ddot=np.empty((steps, 3)))
-    period = period_ns * 1e-9
-    ticker = progress(steps) if progress else None
-    pose, v_true = series['pose'], series['v']
-    leader_p, leader_dot, leader_ddot = series['leader'], series['leader_dot'], \
-        series['leader_ddot']
-    pose_measured, u, u_commanded = series['pose_measured'], series['u'], series['u_commanded']
-    e_measured, z_dot_hat, v_hat = series['e_measured'], series['z_dot_hat'], series['v_hat']
-    w_norm, alpha_m, error_signal = series['w_norm'], series['alpha_m'], series['error_signal']
-    plant = world.plant
-    # per step only raw states are recorded; derived series are computed after the loop
-    for k in range(steps):
-        t = k * period_ns * 1e-9
-        ref = leader.reference(t)
-        measured = world.measure()
-        out = ctrl.step(measured, ref.z, ref.z_dot, ref.z_ddot, period if k else 0.0)
-        pose[k] = plant.p
-        v_true[k] = plant.v
-        u[k] = world.advance(out.u, period)
-        pose_measured[k] = measured
-        leader_p[k], leader_dot[k], leader_ddot[k] = ref.p, ref.p_dot, ref.p_ddot
-        u_commanded[k] = out.u_commanded
-        e_measured[k] = out.e
-        z_dot_hat[k] = out.z_dot_hat
-        v_hat[k] = out.v_hat
-        w_norm[k] = out.w_norm
-        alpha_m[k] = out.alpha_m
-        error_signal[k] = out.error_signal
-        if ticker is not None:
-            ticker.update(1)
-    if ticker is not None:
-        ticker.close()
-    series['t'][:] = np.arange(steps) * period_ns * 1e-9
-    z_true = output(pose, ctrl.rho, ctrl.theta)
-    series['z'][:] = z_true
-    series['e'][:] = z_true - leader_p[:, None, :2]
-    series['z_dot'][:] = np.einsum('...ij,...j->...i', jacobian(pose, ctrl.rho, ctrl.theta),
-                                   v_true)
+    member = Member.from_scenario(scenario, controller)
+    kind = controller or str(member.followers[0]['controller'])
+    result = run_batch([member], duration, record=True, progress=progress)
+    rec = result.series
+    series = {k: rec[k] for k in ('t', 'pose', 'pose_measured', 'u', 'u_commanded', 'e_measured',
+                                  'z_dot_hat', 'v', 'v_hat', 'w_norm', 'alpha_m',
+                                  'error_signal')}
+    leader = rec['leader'][:, 0]
+    series['leader'] = leader[:, 0:3]
+    series['leader_dot'] = leader[:, 3:6]
+    series['leader_ddot'] = leader[:, 6:9]
+    rho, theta = scenario.formation()
+    pose = series['pose']
+    series['z'] = output(pose, rho, theta)
+    series['e'] = series['z'] - series['leader'][:, None, :2]
+    series['z_dot'] = np.einsum('...ij,...j->...i', jacobian(pose, rho, theta), series['v'])
     metrics = compute_metrics(series, scenario.robots)
-    return RunResult(series, metrics, list(scenario.robots), ctrl.name)
+    return RunResult(series, metrics, list(scenario.robots), kind)

@@ -1,0 +1,547 @@
+"""
+One compiled step: the control laws (21)-(24), (29)-(33), (60)-(61) and the plant (1), (6)-(7).
+
+Every function here works on one robot at a time with scalar arithmetic, over
+per-robot arrays: row ``i`` of the gain table, of the state and of the outputs
+belongs to robot ``i``.  Nothing couples two robots (the leader is exogenous), so
+a team, K candidate gain sets of a team, or a Monte-Carlo population all run as
+one batch of robots with their own gains, and a batch equals its separate runs
+bit for bit.
+
+The same Python source is compiled with numba (``cache=True``: compiled once per
+machine, loaded from the on-disk cache afterwards) and is used by the ROS nodes
+(one robot per step) and by the offline simulator (all robots, all steps in one
+call, robots in parallel over the cores).  Without numba every function still
+runs as plain Python (slow, but correct); the nodes then use the vectorized numpy
+reference of :mod:`.controllers` instead (``compiled=False``).
+
+Gain table columns (``G_*``) and accumulator columns (``A_*``) are the contract
+between :mod:`.controllers`, :mod:`.batch` and this module.
+"""
+
+import math
+import os
+
+import numpy as np
+
+try:  # the compiled path; nodes fall back to numpy when numba is missing
+    if os.environ.get('WMR_FORMATION_NO_NUMBA'):
+        raise ImportError('disabled by WMR_FORMATION_NO_NUMBA')
+    import numba
+except ImportError:  # pragma: no cover - exercised on machines without numba
+    numba = None
+
+COMPILED = numba is not None
+
+# ---- gain table: one row per robot -------------------------------------------------------
+(G_LAW, G_DELTA, G_GAMMA1, G_KP1, G_KP2, G_LP1, G_LP2, G_K1, G_K2, G_GW1, G_GW2, G_SW1, G_SW2,
+ G_GA, G_OM1, G_OM2, G_EPS1, G_EPS2, G_AM01, G_AM02, G_VLIM, G_OBS_VLIM, G_OBS_EULER,
+ G_OBS_ZERO_INIT, G_NN_SIGN, G_GENERALIZED, G_B, G_IG00, G_IG01, G_IG10, G_IG11) = range(31)
+N_GAINS = 31
+LAW_PROPOSED, LAW_COMPARISON = 0, 1
+
+# ---- network input (rbf.input) -------------------------------------------------------------
+INPUT_PAPER = 0   # x_hat = (x, y, phi, v1_hat, v2_hat), world-frame output, as printed
+INPUT_BODY = 1    # x_hat = (v1_hat, v2_hat), output expressed in the body frame (notes item 15)
+INPUT_DIMENSIONS = {INPUT_PAPER: 5, INPUT_BODY: 2}
+
+# ---- plant coefficient table: one row per robot --------------------------------------------
+# [m, I, K_1, 2 K_2 / r^2, m_c d, b, r, viscous, coulomb, amplitude, frequency,
+#  map00, map01, map10, map11]
+N_PLANT = 15
+
+# ---- metric accumulators of a batch run: one row per robot ---------------------------------
+(A_SUM_E1, A_SUM_E2, A_SUM_U1, A_SUM_U2, A_MAX_U, A_MAX_UCMD, A_MAX_UCMD_LATE, A_LAST_ABOVE,
+ A_SUM_E_WIN, A_MAX_E_WIN, A_SUM_E_LAST, A_MAX_W1, A_MAX_W2, A_SATURATED, A_SUM_VEL_ERR,
+ A_DIVERGED, A_STEPS, A_N_WIN, A_N_LAST, A_MAX_E_LAST) = range(20)
+N_ACC = 20
+DIVERGENCE_ERROR = 1.0e3   # m: a robot this far from its place has diverged; it is stopped
+SETTLING_THRESHOLD = 0.1   # m (metrics.SETTLING_THRESHOLD)
+
+# ---- recorded series of a batch run (steps, robots, 2) -------------------------------------
+(S_U, S_UCMD, S_E_MEAS, S_ZDOT_HAT, S_V_HAT, S_W_NORM, S_ALPHA, S_SIGNAL, S_V) = range(9)
+N_SERIES2 = 9
+
+
+def _njit(parallel=False):
+    def wrap(fn):
+        if numba is None:
+            return fn
+        return numba.njit(cache=True, parallel=parallel, nogil=True)(fn)
+    return wrap
+
+
+_prange = numba.prange if numba is not None else range
+
+
+@_njit()
+def wrap_angle(a):
+    """Wrap to [-pi, pi) (:func:`.geometry.wrap_angle`)."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@_njit()
+def observer_coefficients(delta, gamma_1, dt, out):
+    """
+    Zero-order-hold discretization of (21)-(22) for one robot (``observer.zoh_matrices``).
+
+    ``out = (Phi00, Phi01, Gamma0, Phi10, Phi11, Gamma1)`` with
+    ``pi_k = Phi pi_{k-1} + Gamma z_k``; real arithmetic in the three cases of the
+    discriminant of ``s^2 + (gamma_1/delta) s + 1/delta^2``.
+    """
+    a01 = 1.0 / delta
+    a10 = -1.0 / delta
+    a11 = -gamma_1 / delta
+    h = -0.5 * gamma_1 / delta
+    disc = h * h - 1.0 / (delta * delta)
+    scale = math.exp(h * dt)
+    if disc > 0.0:
+        q = math.sqrt(disc)
+        if abs(q * dt) < 1e-8:
+            sinhc, cosh = dt, 1.0
+        else:
+            sinhc, cosh = math.sinh(q * dt) / q, math.cosh(q * dt)
+    elif disc < 0.0:
+        q = math.sqrt(-disc)
+        if abs(q * dt) < 1e-8:
+            sinhc, cosh = dt, 1.0
+        else:
+            sinhc, cosh = math.sin(q * dt) / q, math.cos(q * dt)
+    else:
+        sinhc, cosh = dt, 1.0
+    c0 = scale * (cosh - h * sinhc)
+    c1 = scale * sinhc
+    p00 = c0
+    p01 = c1 * a01
+    p10 = c1 * a10
+    p11 = c0 + c1 * a11
+    # Gamma = A^{-1} (Phi - I) B, B = (0, 1/delta)
+    mb0 = p01 / delta
+    mb1 = (p11 - 1.0) / delta
+    out[0] = p00
+    out[1] = p01
+    out[2] = -gamma_1 * delta * mb0 - delta * mb1
+    out[3] = p10
+    out[4] = p11
+    out[5] = delta * mb0
+
+
+@_njit()
+def control_robot(i, pose, ref, dt, gains, rho, theta, rates, centers, inv_width, mode,
+                  pi1, pi2, initialized, heading, have_heading, w, alpha, xi, coef,
+                  u, u_cmd, z, e, z_dot_hat, v_hat, signal, w_norm):
+    """
+    One control period of robot ``i``: observer, network, law (33) or (60), laws (31)-(32).
+
+    ``pose`` (N, 3) measured; ``ref`` (N, 6) = ``(x_d, y_d, x_d_dot, y_d_dot,
+    x_d_ddot, y_d_ddot)``; ``dt`` (N,) seconds since the robot's previous step (0 on
+    the first); ``rates`` (N, 4) formation-vector rates ``(rho_dot, theta_dot,
+    rho_ddot, theta_ddot)``.  A robot whose pose or reference is not finite gets
+    zero voltages and keeps its state untouched.  ``xi`` (l,) and ``coef`` (6,)
+    are scratch.  Returns True when the input was valid.
+    """
+    g = gains[i]
+    x, y, yaw = pose[i, 0], pose[i, 1], pose[i, 2]
+    ok = math.isfinite(x) and math.isfinite(y) and math.isfinite(yaw)
+    for k in range(6):
+        ok = ok and math.isfinite(ref[i, k])
+    if not ok:
+        u[i, 0] = 0.0
+        u[i, 1] = 0.0
+        for arr in (u_cmd, z, e, z_dot_hat, v_hat, signal):
+            arr[i, 0] = np.nan
+            arr[i, 1] = np.nan
+        for k in range(2):
+            s = 0.0
+            for j in range(w.shape[2]):
+                s += w[i, k, j] * w[i, k, j]
+            w_norm[i, k] = math.sqrt(s)
+        return False
+    # continuous heading (the measured yaw is wrapped)
+    if have_heading[i]:
+        phi = heading[i] + wrap_angle(yaw - heading[i])
+    else:
+        phi = yaw
+        have_heading[i] = True
+    heading[i] = phi
+    r_, th = rho[i], theta[i]
+    psi = phi + th
+    c_phi, s_phi = math.cos(phi), math.sin(phi)
+    c_psi, s_psi = math.cos(psi), math.sin(psi)
+    rc, rs = r_ * c_psi, r_ * s_psi
+    z0, z1 = x + rc, y + rs                                       # (9)
+    # high-gain observer (21)-(23)
+    delta = g[G_DELTA]
+    step = dt[i]
+    if not initialized[i]:
+        pi2[i, 0] = 0.0
+        pi2[i, 1] = 0.0
+        if g[G_OBS_ZERO_INIT] != 0.0:
+            pi1[i, 0] = 0.0
+            pi1[i, 1] = 0.0
+        else:
+            pi1[i, 0] = z0
+            pi1[i, 1] = z1
+        initialized[i] = True
+    elif step > 0.0:
+        if g[G_OBS_EULER] != 0.0:
+            kk = step / delta
+            for d in range(2):
+                zz = z0 if d == 0 else z1
+                a, b = pi1[i, d], pi2[i, d]
+                pi1[i, d] = a + kk * b
+                pi2[i, d] = b + kk * (-g[G_GAMMA1] * b - a + zz)
+        else:
+            observer_coefficients(delta, g[G_GAMMA1], step, coef)
+            for d in range(2):
+                zz = z0 if d == 0 else z1
+                a, b = pi1[i, d], pi2[i, d]
+                pi1[i, d] = coef[0] * a + coef[1] * b + coef[2] * zz
+                pi2[i, d] = coef[3] * a + coef[4] * b + coef[5] * zz
+    zd0, zd1 = pi2[i, 0] / delta, pi2[i, 1] / delta               # (23)
+    lim = g[G_OBS_VLIM]
+    if lim > 0.0:
+        zd0 = min(max(zd0, -lim), lim)
+        zd1 = min(max(zd1, -lim), lim)
+    # J^{-1} (10), det J = rho cos theta
+    det = c_phi * rc + rs * s_phi
+    j00, j01, j10, j11 = rc / det, rs / det, -s_phi / det, c_phi / det
+    q0, q1, q2, q3 = rates[i, 0], rates[i, 1], rates[i, 2], rates[i, 3]
+    moving = q0 != 0.0 or q1 != 0.0 or q2 != 0.0 or q3 != 0.0
+    ra, rb = zd0, zd1
+    if moving:  # subtract R q_dot, R = dh/dq
+        ra = zd0 - (c_psi * q0 - r_ * s_psi * q1)
+        rb = zd1 - (s_psi * q0 + r_ * c_psi * q1)
+    v1 = j00 * ra + j01 * rb                                      # (24)
+    v2 = j10 * ra + j11 * rb
+    # RBF network (16)-(17)
+    n_nodes = centers.shape[0]
+    nn0 = 0.0
+    nn1 = 0.0
+    for j in range(n_nodes):
+        if mode == INPUT_PAPER:
+            d0 = x - centers[j, 0]
+            d1 = y - centers[j, 1]
+            d2 = phi - centers[j, 2]
+            d3 = v1 - centers[j, 3]
+            d4 = v2 - centers[j, 4]
+            s = (d0 * d0 * inv_width[i, j, 0] + d1 * d1 * inv_width[i, j, 1]
+                 + d2 * d2 * inv_width[i, j, 2] + d3 * d3 * inv_width[i, j, 3]
+                 + d4 * d4 * inv_width[i, j, 4])
+        else:
+            d0 = v1 - centers[j, 0]
+            d1 = v2 - centers[j, 1]
+            s = d0 * d0 * inv_width[i, j, 0] + d1 * d1 * inv_width[i, j, 1]
+        xi[j] = math.exp(-s)
+        nn0 += w[i, 0, j] * xi[j]
+        nn1 += w[i, 1, j] * xi[j]
+    law = g[G_LAW]
+    rotate = mode == INPUT_BODY and law == LAW_PROPOSED
+    if rotate:  # body-frame network output, rotated into the world frame of z
+        nn0, nn1 = c_phi * nn0 - s_phi * nn1, s_phi * nn0 + c_phi * nn1
+    e0, e1 = z0 - ref[i, 0], z1 - ref[i, 1]
+    if law == LAW_PROPOSED:
+        ed0, ed1 = zd0 - ref[i, 2], zd1 - ref[i, 3]               # (33)
+        t0, t1 = math.tanh(e0), math.tanh(e1)
+        s0 = ed0 + g[G_LP1] * t0                                  # (29)
+        s1 = ed1 + g[G_LP2] * t1
+        h0, h1 = math.tanh(s0 / g[G_EPS1]), math.tanh(s1 / g[G_EPS2])
+        eta0 = (ref[i, 4] - g[G_KP1] * s0 - g[G_LP1] * (1.0 - t0 * t0) * ed0 - nn0
+                - h0 * alpha[i, 0])                               # (30)
+        eta1 = (ref[i, 5] - g[G_KP2] * s1 - g[G_LP2] * (1.0 - t1 * t1) * ed1 - nn1
+                - h1 * alpha[i, 1])
+        if moving:  # drift of (12) with the formation-change terms (formation.drift)
+            dpsi = v2 + q1
+            a0 = -s_phi * v2 * v1 + (-q0 * s_psi - r_ * c_psi * dpsi) * v2
+            a1 = c_phi * v2 * v1 + (q0 * c_psi - r_ * s_psi * dpsi) * v2
+            a0 = (a0 + q2 * c_psi - q0 * s_psi * dpsi - q3 * r_ * s_psi
+                  - q1 * (q0 * s_psi + r_ * c_psi * dpsi))
+            a1 = (a1 + q2 * s_psi + q0 * c_psi * dpsi + q3 * r_ * c_psi
+                  + q1 * (q0 * c_psi - r_ * s_psi * dpsi))
+        else:  # L_f^2 h
+            a0 = v2 * (-s_phi * v1 - rc * v2)
+            a1 = v2 * (c_phi * v1 - rs * v2)
+        m00 = g[G_IG00] * j00 + g[G_IG01] * j10                   # D_hat^{-1} (13)
+        m01 = g[G_IG00] * j01 + g[G_IG01] * j11
+        m10 = g[G_IG10] * j00 + g[G_IG11] * j10
+        m11 = g[G_IG10] * j01 + g[G_IG11] * j11
+        c0 = m00 * (eta0 - a0) + m01 * (eta1 - a1)
+        c1 = m10 * (eta0 - a0) + m11 * (eta1 - a1)
+    else:
+        jz0 = j00 * e0 + j01 * e1                                 # (61)
+        jz1 = j10 * e0 + j11 * e1
+        s0 = v1 + g[G_K1] * jz0
+        s1 = v2 + g[G_K1] * jz1
+        h0, h1 = math.tanh(s0 / g[G_EPS1]), math.tanh(s1 / g[G_EPS2])
+        sign = g[G_NN_SIGN]
+        nu0 = -jz0 - g[G_K2] * s0 + sign * nn0 - h0 * alpha[i, 0]  # (60)
+        nu1 = -jz1 - g[G_K2] * s1 + sign * nn1 - h1 * alpha[i, 1]
+        if g[G_GENERALIZED] != 0.0:
+            c0 = nu0 + nu1 / g[G_B]
+            c1 = nu0 - nu1 / g[G_B]
+        else:
+            c0, c1 = nu0, nu1
+    # adaptive laws (31)-(32), forward Euler over the real step
+    if step > 0.0:
+        if rotate:
+            a_s0 = c_phi * s0 + s_phi * s1
+            a_s1 = -s_phi * s0 + c_phi * s1
+        else:
+            a_s0, a_s1 = s0, s1
+        k0 = step * g[G_GW1]
+        k1 = step * g[G_GW2]
+        for j in range(n_nodes):
+            w[i, 0, j] += k0 * (xi[j] * a_s0 - g[G_SW1] * w[i, 0, j])
+            w[i, 1, j] += k1 * (xi[j] * a_s1 - g[G_SW2] * w[i, 1, j])
+        ga = step * g[G_GA]
+        alpha[i, 0] += ga * (h0 * s0 - g[G_OM1] * (alpha[i, 0] - g[G_AM01]))
+        alpha[i, 1] += ga * (h1 * s1 - g[G_OM2] * (alpha[i, 1] - g[G_AM02]))
+    vlim = g[G_VLIM]
+    u_cmd[i, 0], u_cmd[i, 1] = c0, c1
+    if math.isfinite(c0) and math.isfinite(c1):
+        u[i, 0] = min(max(c0, -vlim), vlim)
+        u[i, 1] = min(max(c1, -vlim), vlim)
+    else:  # a non-finite command never reaches a motor
+        u[i, 0] = 0.0
+        u[i, 1] = 0.0
+    z[i, 0], z[i, 1] = z0, z1
+    e[i, 0], e[i, 1] = e0, e1
+    z_dot_hat[i, 0], z_dot_hat[i, 1] = zd0, zd1
+    v_hat[i, 0], v_hat[i, 1] = v1, v2
+    signal[i, 0], signal[i, 1] = s0, s1
+    for k in range(2):
+        s = 0.0
+        for j in range(n_nodes):
+            s += w[i, k, j] * w[i, k, j]
+        w_norm[i, k] = math.sqrt(s)
+    return True
+
+
+def _control_step(pose, ref, dt, gains, rho, theta, rates, centers, inv_width, mode,
+                  pi1, pi2, initialized, heading, have_heading, w, alpha,
+                  u, u_cmd, z, e, z_dot_hat, v_hat, signal, w_norm, valid):
+    """Run :func:`control_robot` for every robot (the node's and the team's step)."""
+    n = pose.shape[0]
+    xi = np.empty(max(centers.shape[0], 1))
+    coef = np.empty(6)
+    for i in range(n):
+        valid[i] = control_robot(i, pose, ref, dt, gains, rho, theta, rates, centers,
+                                 inv_width, mode, pi1, pi2, initialized, heading, have_heading,
+                                 w, alpha, xi, coef, u, u_cmd, z, e, z_dot_hat, v_hat, signal,
+                                 w_norm)
+
+
+control_step = _njit()(_control_step)
+
+
+@_njit()
+def plant_derivative(c, p2, v0, v1, u0, u1, td):
+    """
+    Right-hand side of (1), (6)-(7) with friction (57), one robot; returns 5 rates.
+
+    ``c`` is the robot's row of the plant coefficient table (``N_PLANT`` values);
+    ``td`` the disturbance (58) at this time, ``amplitude sin(frequency t)``.
+    """
+    f0 = c[7] * v0 + c[8] * np.sign(v0)
+    f1 = c[7] * v1 + c[8] * np.sign(v1)
+    g0 = c[11] * (f0 + td) + c[12] * (f1 + td)
+    g1 = c[13] * (f0 + td) + c[14] * (f1 + td)
+    w_ = c[4] * v1
+    d0 = c[2] * (u0 + u1) / c[6]
+    d1 = c[2] * c[5] * (u0 - u1) / c[6]
+    return (v0 * math.cos(p2), v0 * math.sin(p2), v1,
+            (d0 - (c[3] * v0 + w_ * v1) - g0) / c[0],
+            (d1 - (-w_ * v0 + c[5] * c[5] * c[3] * v1) - g1) / c[1])
+
+
+@_njit()
+def plant_robot(i, c, p, v, u0, u1, t0, nsteps, dt, rk4):
+    """Integrate robot ``i`` over ``nsteps`` substeps of ``dt`` under held voltages."""
+    ci = c[i]
+    amp, freq = ci[9], ci[10]
+    x0, x1, x2, x3, x4 = p[i, 0], p[i, 1], p[i, 2], v[i, 0], v[i, 1]
+    h = 0.5 * dt
+    e_ = dt / 6.0
+    for s in range(nsteps):
+        t = t0 + s * dt
+        a0, a1, a2, a3, a4 = plant_derivative(ci, x2, x3, x4, u0, u1, amp * math.sin(freq * t))
+        if not rk4:
+            x0 += dt * a0
+            x1 += dt * a1
+            x2 += dt * a2
+            x3 += dt * a3
+            x4 += dt * a4
+            continue
+        tdh = amp * math.sin(freq * (t + h))
+        b0, b1, b2, b3, b4 = plant_derivative(ci, x2 + h * a2, x3 + h * a3, x4 + h * a4, u0, u1,
+                                              tdh)
+        c0, c1, c2, c3, c4 = plant_derivative(ci, x2 + h * b2, x3 + h * b3, x4 + h * b4, u0, u1,
+                                              tdh)
+        d0, d1, d2, d3, d4 = plant_derivative(ci, x2 + dt * c2, x3 + dt * c3, x4 + dt * c4, u0,
+                                              u1, amp * math.sin(freq * (t + dt)))
+        x0 += e_ * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
+        x1 += e_ * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
+        x2 += e_ * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
+        x3 += e_ * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
+        x4 += e_ * (a4 + 2.0 * b4 + 2.0 * c4 + d4)
+    p[i, 0], p[i, 1], p[i, 2], v[i, 0], v[i, 1] = x0, x1, x2, x3, x4
+
+
+def _plant_advance(c, p, v, u, t0, nsteps, dt, rk4):
+    """Integrate every robot in place (the plant simulator's step)."""
+    for i in range(p.shape[0]):
+        plant_robot(i, c, p, v, u[i, 0], u[i, 1], t0, nsteps, dt, rk4)
+
+
+plant_advance = _njit()(_plant_advance)
+
+
+def _run_batch(k0, k1, period, plant_nsteps, plant_dt, rk4, t_plant, world, ref, noise,
+               noise_scale, delay, drop, gains, rho, theta, centers, inv_width, mode, coeffs,
+               p, v, u_hold, dt_acc, hist, pi1, pi2, initialized, heading, have_heading, w,
+               alpha, windows, acc, record, rec_pose, rec_meas, rec2):
+    """
+    Closed loop of every robot over control steps ``k0 .. k1-1`` (robots in parallel).
+
+    Per step ``k`` of robot ``i`` (as :mod:`.simulation` documents): the sensor
+    measures ``p + noise[k - k0, i] * noise_scale[i]`` (yaw through a quaternion);
+    the controller sees the measurement and reference of step ``k - delay[i]``
+    (nothing before), skips the step when ``drop[k - k0, i]`` (the wheels keep the
+    last command and the next step integrates over the longer interval); the plant
+    holds the voltages for one period.  ``ref`` (steps, worlds, 6) and
+    ``world`` (N,) pick each robot's leader.  ``windows`` (N, 3) = step indices
+    from which the windowed error, the late command peak and the last-window error
+    are accumulated into ``acc`` (N, ``N_ACC``).  With ``record`` the series are
+    written for every step: ``rec_pose`` (steps, N, 3) true pose, ``rec_meas``
+    (steps, N, 3) measured, ``rec2`` (``N_SERIES2``, steps, N, 2).
+    """
+    n = p.shape[0]
+    n_nodes = max(centers.shape[0], 1)
+    depth = hist.shape[1]
+    for i in _prange(n):
+        xi = np.empty(n_nodes)
+        coef = np.empty(6)
+        pose1 = np.empty((1, 3))
+        ref1 = np.empty((1, 6))
+        dt1 = np.empty(1)
+        o = np.empty((8, 1, 2))
+        wi = w[i:i + 1]
+        # one-robot views so that control_robot indexes row 0
+        gi, rhoi, thi = gains[i:i + 1], rho[i:i + 1], theta[i:i + 1]
+        ratesi = np.zeros((1, 4))
+        iwi = inv_width[i:i + 1]
+        pi1i, pi2i, ini = pi1[i:i + 1], pi2[i:i + 1], initialized[i:i + 1]
+        hi, hhi, ali = heading[i:i + 1], have_heading[i:i + 1], alpha[i:i + 1]
+        wd = world[i]
+        lim = gains[i, G_VLIM]
+        r_, th = rho[i], theta[i]
+        t = t_plant[i]
+        for k in range(k0, k1):
+            if acc[i, A_DIVERGED] != 0.0:
+                break
+            # sensor
+            slot = k % depth
+            hist[i, slot, 0] = p[i, 0] + noise[k - k0, i, 0] * noise_scale[i, 0]
+            hist[i, slot, 1] = p[i, 1] + noise[k - k0, i, 1] * noise_scale[i, 1]
+            yaw = p[i, 2] + noise[k - k0, i, 2] * noise_scale[i, 2]
+            half = 0.5 * yaw
+            qz, qw = math.sin(half), math.cos(half)
+            hist[i, slot, 2] = math.atan2(2.0 * (qw * qz + 0.0), 1.0 - 2.0 * (0.0 + qz * qz))
+            kd = k - delay[i]
+            if record:
+                rec_pose[k, i, 0], rec_pose[k, i, 1], rec_pose[k, i, 2] = p[i, 0], p[i, 1], p[i, 2]
+                for c in range(3):
+                    rec_meas[k, i, c] = hist[i, slot, c]
+            if kd >= 0 and not drop[k - k0, i]:
+                ds = kd % depth
+                pose1[0, 0], pose1[0, 1], pose1[0, 2] = hist[i, ds, 0], hist[i, ds, 1], \
+                    hist[i, ds, 2]
+                for c in range(6):
+                    ref1[0, c] = ref[kd, wd, c]
+                dt1[0] = dt_acc[i]
+                control_robot(0, pose1, ref1, dt1, gi, rhoi, thi, ratesi, centers, iwi, mode,
+                              pi1i, pi2i, ini, hi, hhi, wi, ali, xi, coef,
+                              o[0], o[1], o[2], o[3], o[4], o[5], o[6], o[7])
+                u_hold[i, 0], u_hold[i, 1] = o[0, 0, 0], o[0, 0, 1]
+                dt_acc[i] = period
+                ucmd = max(abs(o[1, 0, 0]), abs(o[1, 0, 1]))
+                if not math.isfinite(ucmd):
+                    ucmd = math.inf
+                acc[i, A_MAX_UCMD] = max(acc[i, A_MAX_UCMD], ucmd)
+                if k >= windows[i, 1]:
+                    acc[i, A_MAX_UCMD_LATE] = max(acc[i, A_MAX_UCMD_LATE], ucmd)
+                if ucmd > lim:
+                    acc[i, A_SATURATED] += 1.0
+                acc[i, A_MAX_W1] = max(acc[i, A_MAX_W1], o[7, 0, 0])
+                acc[i, A_MAX_W2] = max(acc[i, A_MAX_W2], o[7, 0, 1])
+                if record:
+                    for c in range(2):
+                        rec2[S_UCMD, k, i, c] = o[1, 0, c]
+                        rec2[S_E_MEAS, k, i, c] = o[3, 0, c]
+                        rec2[S_ZDOT_HAT, k, i, c] = o[4, 0, c]
+                        rec2[S_V_HAT, k, i, c] = o[5, 0, c]
+                        rec2[S_W_NORM, k, i, c] = o[7, 0, c]
+                        rec2[S_ALPHA, k, i, c] = alpha[i, c]
+                        rec2[S_SIGNAL, k, i, c] = o[6, 0, c]
+            else:
+                if kd >= 0:
+                    dt_acc[i] += period
+                if record:
+                    for c in range(2):
+                        rec2[S_UCMD, k, i, c] = np.nan
+                        rec2[S_E_MEAS, k, i, c] = np.nan
+                        rec2[S_ZDOT_HAT, k, i, c] = np.nan
+                        rec2[S_V_HAT, k, i, c] = np.nan
+                        rec2[S_W_NORM, k, i, c] = np.nan
+                        rec2[S_ALPHA, k, i, c] = alpha[i, c]
+                        rec2[S_SIGNAL, k, i, c] = np.nan
+            # true error and velocity-estimation error at step k (before the hold)
+            psi = p[i, 2] + th
+            cps, sps = math.cos(psi), math.sin(psi)
+            e0 = p[i, 0] + r_ * cps - ref[k, wd, 0]
+            e1 = p[i, 1] + r_ * sps - ref[k, wd, 1]
+            en2 = e0 * e0 + e1 * e1
+            acc[i, A_SUM_E1] += e0 * e0
+            acc[i, A_SUM_E2] += e1 * e1
+            if en2 >= SETTLING_THRESHOLD * SETTLING_THRESHOLD:
+                acc[i, A_LAST_ABOVE] = k
+            if k >= windows[i, 0]:
+                acc[i, A_SUM_E_WIN] += en2
+                acc[i, A_N_WIN] += 1.0
+                acc[i, A_MAX_E_WIN] = max(acc[i, A_MAX_E_WIN], math.sqrt(en2))
+            if k >= windows[i, 2]:
+                acc[i, A_SUM_E_LAST] += en2
+                acc[i, A_N_LAST] += 1.0
+                acc[i, A_MAX_E_LAST] = max(acc[i, A_MAX_E_LAST], math.sqrt(en2))
+            phi = p[i, 2]
+            zt0 = math.cos(phi) * v[i, 0] - r_ * sps * v[i, 1]
+            zt1 = math.sin(phi) * v[i, 0] + r_ * cps * v[i, 1]
+            if kd >= 0 and not drop[k - k0, i]:
+                ve0, ve1 = o[4, 0, 0] - zt0, o[4, 0, 1] - zt1
+                acc[i, A_SUM_VEL_ERR] += ve0 * ve0 + ve1 * ve1
+            if record:
+                rec2[S_V, k, i, 0], rec2[S_V, k, i, 1] = v[i, 0], v[i, 1]
+            # plant: zero-order hold over one period
+            u0, u1 = u_hold[i, 0], u_hold[i, 1]
+            if not math.isfinite(u0):
+                u0 = 0.0
+            if not math.isfinite(u1):
+                u1 = 0.0
+            u0 = min(max(u0, -lim), lim)
+            u1 = min(max(u1, -lim), lim)
+            acc[i, A_SUM_U1] += u0 * u0
+            acc[i, A_SUM_U2] += u1 * u1
+            acc[i, A_MAX_U] = max(acc[i, A_MAX_U], max(abs(u0), abs(u1)))
+            if record:
+                rec2[S_U, k, i, 0], rec2[S_U, k, i, 1] = u0, u1
+            plant_robot(i, coeffs, p, v, u0, u1, t, plant_nsteps, plant_dt, rk4)
+            t += period
+            acc[i, A_STEPS] += 1.0
+            if not (math.sqrt(en2) < DIVERGENCE_ERROR and math.isfinite(p[i, 0])
+                    and math.isfinite(v[i, 0]) and math.isfinite(v[i, 1])):
+                acc[i, A_DIVERGED] = 1.0
+        t_plant[i] = t
+
+
+run_batch = _njit(parallel=True)(_run_batch)
+run_batch_serial = _njit()(_run_batch)
