@@ -17,10 +17,10 @@ from pathlib import Path
 import sys
 import time
 
+from .core.config import VARIANTS
 from .core.simulation import Scenario, simulate
 from .results import format_summary, PAPER_TABLE_II, save_run, TABLE_KEYS
 
-VARIANTS = ('paper', 'default')
 
 
 def _overrides(args):
@@ -186,7 +186,8 @@ def build_parser():
     p.add_argument('--scenario', default='1', help='1, 2, 3 or a scenario parameter file')
     p.add_argument('--controller', choices=('proposed', 'comparison'), default='proposed')
     p.add_argument('--variant', choices=VARIANTS, default='default',
-                   help="'paper': printed values only; 'default': with config/corrections.yaml")
+                   help="'paper': printed values only; 'corrected': + config/corrections.yaml; "
+                   "'default': + config/tuned.yaml")
     p.add_argument('--config', action='append', default=[], metavar='FILE',
                    help='extra ROS 2 parameter file applied last (repeatable)')
     p.add_argument('--duration', type=float,
@@ -244,6 +245,9 @@ def build_parser():
     p.add_argument('bag')
     p.add_argument('--output', metavar='FILE', help='default: print the JSON')
     p.set_defaults(func=cmd_metrics)
+    from . import robustness, tuning   # their heavy imports happen only when they run
+    tuning.register(sub)
+    robustness.register(sub)
     return parser
 
 

@@ -96,10 +96,7 @@ def _leader_key(params):
 def _leader_reference(key, period_ns, steps):
     """``(ref (steps, 6), full (steps, 9))`` of a leader: z_d, derivatives; p, p_dot, p_ddot."""
     leader = build_leader(dict(key))
-    full = np.empty((steps, 9))
-    for k in range(steps):
-        r = leader.reference(k * period_ns * 1e-9)
-        full[k, 0:3], full[k, 3:6], full[k, 6:9] = r.p, r.p_dot, r.p_ddot
+    full = leader.trajectory(np.arange(steps) * period_ns * 1e-9)
     ref = np.ascontiguousarray(full[:, [0, 1, 3, 4, 6, 7]])
     ref.setflags(write=False)
     full.setflags(write=False)
@@ -173,11 +170,47 @@ class BatchResult:
         return out
 
 
+def _row(ctrl, pos):
+    """Robot ``pos`` of a built controller as a one-robot controller (its rows only)."""
+    one = type(ctrl)(ctrl.gains, ctrl.nominal, ctrl.rbf, _ObserverView(ctrl), ctrl.voltage_limit,
+                     ctrl.rho[pos:pos + 1], ctrl.theta[pos:pos + 1],
+                     table=ctrl.table[pos:pos + 1], inv_width_sq=ctrl.inv_width_sq[pos:pos + 1])
+    return one
+
+
+class _ObserverView:
+    def __init__(self, ctrl):
+        obs = ctrl.observer
+        self.discretization = obs.discretization
+        self.initialization = obs.initialization
+        self.velocity_limit = obs.velocity_limit
+
+
 def _member_arrays(member, period_ns, steps):
     sim = member.simulator
     views = member.followers
-    ctrls = [build_controller(v, [float(v['formation.rho'])], [float(v['formation.theta'])],
-                              member.kind) for v in views]
+    # followers with the same gains share one controller build (large replicated teams)
+    reps, groups = [], []
+    for j, view in enumerate(views):
+        stripped = {k: x for k, x in view.items() if not k.startswith('formation.')}
+        for rep, idx in zip(reps, groups):
+            if rep == stripped:
+                idx.append(j)
+                break
+        else:
+            reps.append(stripped)
+            groups.append([j])
+    ctrls = []
+    for idx in groups:
+        view = views[idx[0]]
+        ctrls.append((idx, build_controller(view, [float(views[j]['formation.rho']) for j in idx],
+                                            [float(views[j]['formation.theta']) for j in idx],
+                                            member.kind)))
+    if len(ctrls) == 1:
+        ctrls = [ctrls[0][1]]
+    else:  # one-robot controllers in follower order
+        order = {j: (c, pos) for idx, c in ctrls for pos, j in enumerate(idx)}
+        ctrls = [_row(*order[j]) for j in range(len(views))]
     plant_opts = PlantOptions.from_params(sim)
     coeffs = (plant_coefficients(RobotParameters.from_params(sim), plant_opts, member.n)
               if member.plant is None else np.asarray(member.plant, dtype=float))

@@ -86,18 +86,34 @@ def node_parameters(merged, node_fqn):
     return params
 
 
+VARIANTS = ('paper', 'corrected', 'default')
+
+
+def variant_files(variant='default'):
+    """
+    Parameter files of a configuration variant, in the order they apply.
+
+    ``paper``: the printed values (``paper.yaml``); ``corrected``: plus the documented
+    corrections (``corrections.yaml``, docs/paper_notes.md); ``default``: plus the tuned
+    values (``tuned.yaml``, each traceable to its tuning report).
+    """
+    if variant not in VARIANTS:
+        raise ValueError(f'variant must be one of {VARIANTS}, not {variant!r}')
+    files = [resolve_config('paper')]
+    if variant in ('corrected', 'default'):
+        files.append(resolve_config('corrections'))
+    if variant == 'default':
+        files.append(resolve_config('tuned'))
+    return files
+
+
 def scenario_files(scenario, variant='default', extra=()):
     """
     Return the ordered parameter files for a scenario.
 
-    ``variant='paper'`` loads the printed values only; ``'default'`` adds
-    ``corrections.yaml`` (docs/paper_notes.md).  ``extra`` files come last.
+    The files of :func:`variant_files`, then the scenario's, then ``extra`` files.
     """
-    if variant not in ('paper', 'default'):
-        raise ValueError(f"variant must be 'paper' or 'default', not {variant!r}")
-    files = [resolve_config('paper')]
-    if variant == 'default':
-        files.append(resolve_config('corrections'))
+    files = variant_files(variant)
     files.append(resolve_config(f'scenario_{scenario}' if str(scenario).isdigit()
                                 else scenario))
     files.extend(resolve_config(f) for f in extra)

@@ -335,55 +335,96 @@ control_step = _njit()(_control_step)
 
 
 @_njit()
-def plant_derivative(c, p2, v0, v1, u0, u1, td):
+def plant_derivative(k, c_phi, s_phi, v0, v1, td):
     """
-    Right-hand side of (1), (6)-(7) with friction (57), one robot; returns 5 rates.
+    Rates of (6)-(7) with friction (57) and disturbance ``td`` (58), one robot.
 
-    ``c`` is the robot's row of the plant coefficient table (``N_PLANT`` values);
-    ``td`` the disturbance (58) at this time, ``amplitude sin(frequency t)``.
+    ``k`` = :func:`plant_constants` of the robot and its held voltages; ``c_phi``,
+    ``s_phi`` the heading's cosine and sine.  Returns ``(x_dot, y_dot, v1_dot, v2_dot)``
+    (``phi_dot = v2``).
     """
-    f0 = c[7] * v0 + c[8] * np.sign(v0)
-    f1 = c[7] * v1 + c[8] * np.sign(v1)
-    g0 = c[11] * (f0 + td) + c[12] * (f1 + td)
-    g1 = c[13] * (f0 + td) + c[14] * (f1 + td)
-    w_ = c[4] * v1
-    d0 = c[2] * (u0 + u1) / c[6]
-    d1 = c[2] * c[5] * (u0 - u1) / c[6]
-    return (v0 * math.cos(p2), v0 * math.sin(p2), v1,
-            (d0 - (c[3] * v0 + w_ * v1) - g0) / c[0],
-            (d1 - (-w_ * v0 + c[5] * c[5] * c[3] * v1) - g1) / c[1])
+    f0 = k[0] * v0 + k[1] * np.sign(v0)
+    f1 = k[0] * v1 + k[1] * np.sign(v1)
+    g0 = k[2] * (f0 + td) + k[3] * (f1 + td)
+    g1 = k[4] * (f0 + td) + k[5] * (f1 + td)
+    w_ = k[6] * v1
+    return (v0 * c_phi, v0 * s_phi,
+            (k[7] - (k[8] * v0 + w_ * v1) - g0) * k[9],
+            (k[10] - (-w_ * v0 + k[11] * v1) - g1) * k[12])
+
+
+@_njit()
+def plant_constants(c, u0, u1):
+    """Per-hold constants of (6)-(7): friction, force map, drive ``K_1 B_bar u``, 1/m, 1/I."""
+    return (c[7], c[8], c[11], c[12], c[13], c[14], c[4],
+            c[2] * (u0 + u1) / c[6], c[3], 1.0 / c[0],
+            c[2] * c[5] * (u0 - u1) / c[6], c[5] * c[5] * c[3], 1.0 / c[1])
+
+
+@_njit()
+def rotate(c, s, delta):
+    """``(cos(a + delta), sin(a + delta))`` from ``cos a``, ``sin a``; series for small delta."""
+    if abs(delta) < 1e-3:
+        d2 = delta * delta
+        cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0 - d2 / 720.0))
+        sd = delta * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0 - d2 / 5040.0)))
+    else:
+        cd, sd = math.cos(delta), math.sin(delta)
+    return c * cd - s * sd, s * cd + c * sd
 
 
 @_njit()
 def plant_robot(i, c, p, v, u0, u1, t0, nsteps, dt, rk4):
-    """Integrate robot ``i`` over ``nsteps`` substeps of ``dt`` under held voltages."""
+    """
+    Integrate robot ``i`` over ``nsteps`` substeps of ``dt`` under held voltages.
+
+    The heading's cosine and sine at the RK stages and the disturbance's phase are
+    advanced by rotation (exact trigonometry once per call, series for the small
+    angles of a substep, error below 1e-15 per call).
+    """
     ci = c[i]
+    k = plant_constants(ci, u0, u1)
     amp, freq = ci[9], ci[10]
     x0, x1, x2, x3, x4 = p[i, 0], p[i, 1], p[i, 2], v[i, 0], v[i, 1]
     h = 0.5 * dt
     e_ = dt / 6.0
-    for s in range(nsteps):
-        t = t0 + s * dt
-        a0, a1, a2, a3, a4 = plant_derivative(ci, x2, x3, x4, u0, u1, amp * math.sin(freq * t))
+    cp, sp = math.cos(x2), math.sin(x2)
+    # disturbance phase: (cos, sin) of freq t, advanced by freq h per half step
+    ct, st = math.cos(freq * t0), math.sin(freq * t0)
+    ch, sh = math.cos(freq * h), math.sin(freq * h)
+    for _ in range(nsteps):
+        td0 = amp * st
+        a0, a1, a3, a4 = plant_derivative(k, cp, sp, x3, x4, td0)
+        a2 = x4
         if not rk4:
             x0 += dt * a0
             x1 += dt * a1
             x2 += dt * a2
             x3 += dt * a3
             x4 += dt * a4
+            cp, sp = rotate(cp, sp, dt * a2)
+            ct, st = ct * ch - st * sh, st * ch + ct * sh
+            ct, st = ct * ch - st * sh, st * ch + ct * sh
             continue
-        tdh = amp * math.sin(freq * (t + h))
-        b0, b1, b2, b3, b4 = plant_derivative(ci, x2 + h * a2, x3 + h * a3, x4 + h * a4, u0, u1,
-                                              tdh)
-        c0, c1, c2, c3, c4 = plant_derivative(ci, x2 + h * b2, x3 + h * b3, x4 + h * b4, u0, u1,
-                                              tdh)
-        d0, d1, d2, d3, d4 = plant_derivative(ci, x2 + dt * c2, x3 + dt * c3, x4 + dt * c4, u0,
-                                              u1, amp * math.sin(freq * (t + dt)))
+        ct, st = ct * ch - st * sh, st * ch + ct * sh
+        tdh = amp * st
+        cb, sb = rotate(cp, sp, h * a2)
+        b0, b1, b3, b4 = plant_derivative(k, cb, sb, x3 + h * a3, x4 + h * a4, tdh)
+        b2 = x4 + h * a4
+        cc, sc = rotate(cp, sp, h * b2)
+        c0, c1, c3, c4 = plant_derivative(k, cc, sc, x3 + h * b3, x4 + h * b4, tdh)
+        c2 = x4 + h * b4
+        ct, st = ct * ch - st * sh, st * ch + ct * sh
+        cd, sd = rotate(cp, sp, dt * c2)
+        d0, d1, d3, d4 = plant_derivative(k, cd, sd, x3 + dt * c3, x4 + dt * c4, amp * st)
+        d2 = x4 + dt * c4
         x0 += e_ * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
         x1 += e_ * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
-        x2 += e_ * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
+        dphi = e_ * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
+        x2 += dphi
         x3 += e_ * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
         x4 += e_ * (a4 + 2.0 * b4 + 2.0 * c4 + d4)
+        cp, sp = rotate(cp, sp, dphi)
     p[i, 0], p[i, 1], p[i, 2], v[i, 0], v[i, 1] = x0, x1, x2, x3, x4
 
 
@@ -545,3 +586,29 @@ def _run_batch(k0, k1, period, plant_nsteps, plant_dt, rk4, t_plant, world, ref,
 
 run_batch = _njit(parallel=True)(_run_batch)
 run_batch_serial = _njit()(_run_batch)
+
+
+@_njit()
+def leader_trajectory(c, p0, u0, u1, nsteps, dts, rk4, out):
+    """
+    Open-loop WMR leader (Scenario 1): pose and derivatives at every control step.
+
+    Robot 0 of ``c`` (its friction and disturbance zero) starts at ``p0`` (1, 3) at
+    rest; before step ``k > 0`` it is integrated over ``nsteps[k]`` substeps of
+    ``dts[k]`` (the split :func:`.plant.substeps` makes of ``t_k - t_{k-1}``).
+    ``out[k]`` = ``(p, p_dot, p_ddot)`` (9 values), as ``OpenLoopWMRLeader.reference``.
+    """
+    p = p0.copy()
+    v = np.zeros((1, 2))
+    k_ = plant_constants(c[0], u0, u1)
+    for k in range(out.shape[0]):
+        if k > 0:
+            plant_robot(0, c, p, v, u0, u1, 0.0, nsteps[k], dts[k], rk4)
+        phi, v1, v2 = p[0, 2], v[0, 0], v[0, 1]
+        cp, sp = math.cos(phi), math.sin(phi)
+        a0, a1, v1d, v2d = plant_derivative(k_, cp, sp, v1, v2, 0.0)
+        out[k, 0], out[k, 1], out[k, 2] = p[0, 0], p[0, 1], phi
+        out[k, 3], out[k, 4], out[k, 5] = a0, a1, v2
+        out[k, 6] = v1d * cp - v1 * v2 * sp
+        out[k, 7] = v1d * sp + v1 * v2 * cp
+        out[k, 8] = v2d

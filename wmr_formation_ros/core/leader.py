@@ -13,7 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .model import kinematics, reduced_acceleration, RobotParameters
-from .plant import PlantOptions, TeamPlant
+from . import kernel
+from .plant import PlantOptions, substeps, TeamPlant
 from .reference import extrapolate
 
 LEADERS = ('open_loop_wmr', 'epitrochoid', 'line', 'figure_eight')
@@ -58,6 +59,16 @@ class Leader:
         """Return the reference at time ``t`` (s)."""
         raise NotImplementedError
 
+    def trajectory(self, times):
+        """``(K, 9)``: ``p``, ``p_dot``, ``p_ddot`` at increasing ``times`` from a reset leader."""
+        self.reset()
+        out = np.empty((len(times), 9))
+        for k, t in enumerate(times):
+            r = self.reference(float(t))
+            out[k, 0:3], out[k, 3:6], out[k, 6:9] = r.p, r.p_dot, r.p_ddot
+        self.reset()
+        return out
+
 
 class OpenLoopWMRLeader(Leader):
     """
@@ -91,6 +102,21 @@ class OpenLoopWMRLeader(Leader):
     def v(self):
         """Return the current leader pseudo-velocity (1, 2)."""
         return self.plant.v
+
+    def trajectory(self, times):
+        """The compiled form of :meth:`reference` over increasing ``times`` (s) from rest."""
+        times = np.asarray(times, dtype=float)
+        if not kernel.COMPILED or len(times) == 0 or times[0] != 0.0:
+            return super().trajectory(times)
+        split = [substeps(d, self.options.dt) if d > 0.0 else (0, 0.0)
+                 for d in np.diff(times, prepend=0.0)]
+        nsteps = np.array([s[0] for s in split], dtype=np.int64)
+        dts = np.array([s[1] for s in split])
+        out = np.empty((len(times), 9))
+        kernel.leader_trajectory(self.plant.coefficients, self.initial_pose, float(self.u[0, 0]),
+                                 float(self.u[0, 1]), nsteps, dts,
+                                 self.options.integrator == 'rk4', out)
+        return out
 
     def steady_state_velocity(self):
         """Closed-form steady ``(v_1, v_2)`` of (6) without friction and disturbance."""

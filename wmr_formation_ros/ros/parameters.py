@@ -18,7 +18,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.parameter import Parameter
 
-from ..core.config import load_parameter_files, scenario_files, WILDCARD
+from ..core.config import load_parameter_files, variant_files, WILDCARD
 
 T = Parameter.Type
 BIG = sys.float_info.max
@@ -77,6 +77,11 @@ DESCRIPTIONS = {
     'observer.velocity_limit': 'm/s, saturation of the observer rate estimate; 0 = none',
     'rbf.centers': 'RBF node centres (one scalar per node, repeated in 5 coordinates)',
     'rbf.widths': 'RBF node widths, one per node, positive',
+    'rbf.input': 'network input: paper (x, y, phi, v1, v2) | body_velocity (v1, v2; body frame)',
+    'rbf.linear_centers': 'm/s, body_velocity grid: centres in v1',
+    'rbf.angular_centers': 'rad/s, body_velocity grid: centres in v2',
+    'rbf.linear_width': 'm/s, body_velocity grid: width in v1',
+    'rbf.angular_width': 'rad/s, body_velocity grid: width in v2',
     'controller': 'control law: proposed | comparison',
     'formation.rho': 'm, formation distance rho of this follower (> 0)',
     'formation.theta': 'rad, formation angle theta of this follower (|theta| < pi/2)',
@@ -105,8 +110,8 @@ for _law in ('proposed', 'comparison'):
 
 @functools.lru_cache(maxsize=1)
 def shipped_defaults():
-    """Shared (``/**``) parameters of the default variant: paper + corrections."""
-    files = scenario_files(1)[:2]  # paper.yaml, corrections.yaml (no scenario)
+    """Shared (``/**``) parameters of the default variant: paper + corrections + tuned."""
+    files = variant_files('default')
     return dict(load_parameter_files(files).get(WILDCARD, {}))
 
 

@@ -1,0 +1,266 @@
+"""
+``wmr-formation robustness``: Monte-Carlo over plants, initial poses, noise, delay, loss.
+
+The distribution is a YAML file (``config/robustness.yaml`` is the shipped example):
+``runs``, ``seed``, ``scenario``, ``controller``, ``variant``, ``params_file`` (extra
+parameter files), ``duration``, ``chunk`` (runs per batch), ``windows``
+(``transient``, ``command_after``, ``last_window`` in s), ``plant`` (relative
+spreads of :data:`.core.perturb.PLANT_FACTORS`: factor uniform in ``1 +- spread``),
+``initial_pose`` (``position`` m, ``heading`` rad: uniform offsets per follower),
+``noise_scale`` and ``drop_probability`` (``{low, high}``, uniform) and
+``delay_steps`` (a list to choose from, control periods).
+
+Run ``i`` draws everything from ``numpy.random.default_rng([seed, i])`` and its
+sensor uses seed ``seed * 1000003 + i``: a run is reproduced from ``(seed, i)``
+alone, whatever the chunking, the number of local threads (``--jobs``) or the Dask
+cluster (``--scheduler``) that ran it.  Each chunk is one call of
+:func:`.core.batch.run`.
+"""
+
+import csv
+import json
+import math
+from pathlib import Path
+import time
+
+import numpy as np
+import yaml
+
+from .core import batch
+from .core.config import resolve_config
+from .core.perturb import PLANT_FACTORS, perturbed_plant
+from .core.simulation import Scenario
+
+RUN_METRICS = ('rms_e1', 'rms_e2', 'rms_e_window', 'max_e_window', 'rms_e_last', 'max_e_last',
+               'rms_u1', 'rms_u2', 'max_abs_u_commanded_late', 'saturated_share',
+               'max_w1_norm', 'max_w2_norm')
+KNOWN_KEYS = {'runs', 'seed', 'scenario', 'controller', 'variant', 'params_file', 'duration',
+              'chunk', 'windows', 'plant', 'initial_pose', 'noise_scale', 'drop_probability',
+              'delay_steps'}
+SENSOR_SEED_STRIDE = 1000003
+
+
+def load_distribution(path):
+    """Read and check a distribution YAML (module docstring); returns a plain dict."""
+    path = resolve_config(path)
+    with open(path) as stream:
+        spec = yaml.safe_load(stream) or {}
+    unknown = set(spec) - KNOWN_KEYS
+    if unknown:
+        raise ValueError(f'{path}: unknown keys {sorted(unknown)}; known: {sorted(KNOWN_KEYS)}')
+    bad = set(spec.get('plant') or {}) - set(PLANT_FACTORS)
+    if bad:
+        raise ValueError(f'{path}: unknown plant factors {sorted(bad)}; known: {PLANT_FACTORS}')
+    out = {
+        'runs': int(spec.get('runs', 100)), 'seed': int(spec.get('seed', 1)),
+        'scenario': str(spec.get('scenario', 1)),
+        'controller': str(spec.get('controller', 'proposed')),
+        'variant': str(spec.get('variant', 'default')),
+        'params_file': [str(f) for f in spec.get('params_file', [])],
+        'duration': spec.get('duration'), 'chunk': int(spec.get('chunk', 50)),
+        'windows': dict({'transient': 5.0, 'command_after': 1.0, 'last_window': 20.0},
+                        **(spec.get('windows') or {})),
+        'plant': {k: float(v) for k, v in (spec.get('plant') or {}).items()},
+        'initial_pose': dict({'position': 0.0, 'heading': 0.0}, **(spec.get('initial_pose')
+                                                                   or {})),
+        'noise_scale': dict({'low': 1.0, 'high': 1.0}, **(spec.get('noise_scale') or {})),
+        'drop_probability': dict({'low': 0.0, 'high': 0.0},
+                                 **(spec.get('drop_probability') or {})),
+        'delay_steps': [int(d) for d in spec.get('delay_steps', [0])],
+        'source': str(path)}
+    if out['runs'] < 1 or out['chunk'] < 1:
+        raise ValueError(f'{path}: runs and chunk must be positive')
+    return out
+
+
+def sample_run(spec, scenario, index):
+    """
+    The sampled perturbation of run ``index``: a dict of plain values.
+
+    ``factors`` (plant), ``pose_offsets`` (N, 3), ``noise_scale``, ``delay_steps``,
+    ``drop_probability``, ``sensor_seed``.
+    """
+    rng = np.random.default_rng([spec['seed'], index])
+    n = len(scenario.robots)
+    factors = {k: float(1.0 + rng.uniform(-s, s)) for k, s in sorted(spec['plant'].items())}
+    pos, head = float(spec['initial_pose']['position']), float(spec['initial_pose']['heading'])
+    offsets = np.zeros((n, 3))
+    offsets[:, :2] = rng.uniform(-pos, pos, size=(n, 2)) if pos > 0 else 0.0
+    offsets[:, 2] = rng.uniform(-head, head, size=n) if head > 0 else 0.0
+    ns = spec['noise_scale']
+    dp = spec['drop_probability']
+    return {'factors': factors, 'pose_offsets': offsets.tolist(),
+            'noise_scale': float(rng.uniform(ns['low'], ns['high'])),
+            'delay_steps': int(rng.choice(spec['delay_steps'])),
+            'drop_probability': float(rng.uniform(dp['low'], dp['high'])),
+            'sensor_seed': int(spec['seed'] * SENSOR_SEED_STRIDE + index)}
+
+
+def _scenario(spec):
+    return Scenario.load(spec['scenario'], spec['variant'], extra=spec['params_file'])
+
+
+def run_chunk(spec, indices):
+    """
+    Run the Monte-Carlo runs ``indices`` as one batch; one row (dict) per run.
+
+    A top-level function of plain arguments so that Dask workers can run it.
+    """
+    sc = _scenario(spec)
+    sim = sc.simulator_params()
+    duration = float(spec['duration'] or sc.duration)
+    members, samples = [], []
+    for i in indices:
+        s = sample_run(spec, sc, i)
+        plant = perturbed_plant(sim, s['factors'], len(sc.robots)) if s['factors'] else None
+        members.append(batch.Member.from_scenario(
+            sc, spec['controller'], plant=plant, seed=s['sensor_seed'],
+            noise_scale=s['noise_scale'], delay_steps=s['delay_steps'],
+            drop_probability=s['drop_probability'], tag=i))
+        members[-1].initial_poses = sc.initial_poses() + np.array(s['pose_offsets'])
+        samples.append(s)
+    w = spec['windows']
+    res = batch.run(members, duration, windows=(float(w['transient']),
+                                                float(w['command_after']),
+                                                float(w['last_window'])))
+    met = res.robot_metrics()
+    rows = []
+    for m, (i, s) in enumerate(zip(indices, samples)):
+        sl = res.robots(m)
+        row = {'run': int(i), 'sensor_seed': s['sensor_seed'], 'noise_scale': s['noise_scale'],
+               'delay_steps': s['delay_steps'], 'drop_probability': s['drop_probability']}
+        row.update({f'factor_{k}': v for k, v in s['factors'].items()})
+        row['diverged'] = bool(met['diverged'][sl].any())
+        for key in RUN_METRICS:   # the worst follower of the run
+            row[key] = float(np.max(met[key][sl]))
+        rows.append(row)
+    return rows
+
+
+def run_study(spec, jobs=None, scheduler=None, progress=True):
+    """
+    All runs of ``spec``, chunk by chunk, locally or on a Dask cluster; rows sorted by run.
+
+    Parameters
+    ----------
+    spec : dict
+        :func:`load_distribution`'s result.
+    jobs : int, optional
+        Local threads of the compiled kernel (default: all cores).
+    scheduler : str, optional
+        Address of a Dask distributed scheduler (``tcp://host:8786``); chunks are
+        sent to its workers.
+    """
+    chunks = [list(range(a, min(spec['runs'], a + spec['chunk'])))
+              for a in range(0, spec['runs'], spec['chunk'])]
+    rows = []
+    if scheduler:
+        from dask.distributed import Client, progress as dask_progress
+        with Client(scheduler) as client:
+            futures = client.map(run_chunk, [spec] * len(chunks), chunks, pure=False)
+            if progress:
+                dask_progress(futures)
+            for part in client.gather(futures):
+                rows.extend(part)
+    else:
+        if jobs:
+            import numba
+            numba.set_num_threads(max(1, min(int(jobs), numba.config.NUMBA_NUM_THREADS)))
+        bar = None
+        if progress:
+            from tqdm import tqdm
+            bar = tqdm(total=spec['runs'], unit='run', desc='robustness')
+        for chunk in chunks:
+            rows.extend(run_chunk(spec, chunk))
+            if bar is not None:
+                bar.update(len(chunk))
+        if bar is not None:
+            bar.close()
+    return sorted(rows, key=lambda r: r['run'])
+
+
+def summarize(rows, percentiles=(5, 50, 95, 99)):
+    """Percentiles of every run metric (finite runs) and the count of diverged runs."""
+    out = {'runs': len(rows), 'diverged': int(sum(r['diverged'] for r in rows))}
+    for key in RUN_METRICS:
+        values = np.array([r[key] for r in rows if math.isfinite(r[key])])
+        out[key] = ({f'p{p}': float(np.percentile(values, p)) for p in percentiles}
+                    if values.size else None)
+    return out
+
+
+def write_outputs(spec, rows, output, wall, figures=True, worst=5):
+    """``runs.csv``, ``summary.json``, ``cdf.png``, ``histogram.png``; returns the summary."""
+    output = Path(output)
+    output.mkdir(parents=True, exist_ok=True)
+    with open(output / 'runs.csv', 'w', newline='') as stream:
+        writer = csv.DictWriter(stream, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    summary = summarize(rows)
+    summary.update(source=spec['source'], seed=spec['seed'], wall_s=wall,
+                   runs_per_minute=len(rows) / wall * 60.0 if wall > 0 else None,
+                   worst=sorted(rows, key=lambda r: -r['rms_e_last'])[:worst])
+    (output / 'summary.json').write_text(json.dumps(summary, indent=1))
+    if figures:
+        import matplotlib
+        matplotlib.use('Agg')
+        import matplotlib.pyplot as plt
+        keys = ('rms_e_last', 'max_e_window', 'max_abs_u_commanded_late')
+        fig, axes = plt.subplots(1, 3, figsize=(12, 3.5))
+        for ax, key in zip(axes, keys):
+            v = np.sort([r[key] for r in rows if math.isfinite(r[key])])
+            ax.plot(v, np.arange(1, v.size + 1) / max(v.size, 1))
+            ax.set_xlabel(key)
+            ax.set_ylabel('share of runs')
+            ax.grid(True, alpha=0.3)
+        fig.tight_layout()
+        fig.savefig(output / 'cdf.png', dpi=110)
+        plt.close(fig)
+        fig, axes = plt.subplots(1, 3, figsize=(12, 3.5))
+        for ax, key in zip(axes, keys):
+            ax.hist([r[key] for r in rows if math.isfinite(r[key])], bins=30)
+            ax.set_xlabel(key)
+            ax.set_ylabel('runs')
+        fig.tight_layout()
+        fig.savefig(output / 'histogram.png', dpi=110)
+        plt.close(fig)
+    return summary
+
+
+def register(sub):
+    """Add ``robustness`` to the ``wmr-formation`` sub-commands."""
+    p = sub.add_parser('robustness', help='Monte-Carlo robustness study (batched, seeded)')
+    p.add_argument('distribution', nargs='?', default='robustness',
+                   help='distribution YAML (default config/robustness.yaml)')
+    p.add_argument('--output', required=True, help='directory for runs.csv, summary, plots')
+    p.add_argument('--runs', type=int, help='override the number of runs')
+    p.add_argument('--jobs', type=int, help='local threads (default: all cores)')
+    p.add_argument('--scheduler', metavar='ADDRESS', help='Dask distributed scheduler address')
+    p.add_argument('--only-run', type=int, metavar='I',
+                   help='run only run I and print its row (reproduce one run)')
+    p.add_argument('--no-figures', action='store_true')
+    p.set_defaults(func=cmd_robustness)
+
+
+def cmd_robustness(args):
+    """``wmr-formation robustness``."""
+    spec = load_distribution(args.distribution)
+    if args.runs is not None:
+        spec['runs'] = int(args.runs)
+    if args.only_run is not None:
+        print(json.dumps(run_chunk(spec, [int(args.only_run)])[0], indent=1))
+        return 0
+    start = time.perf_counter()
+    rows = run_study(spec, jobs=args.jobs, scheduler=args.scheduler)
+    summary = write_outputs(spec, rows, args.output, time.perf_counter() - start,
+                            figures=not args.no_figures)
+    p95 = summary['rms_e_last']['p95'] if summary['rms_e_last'] else float('nan')
+    print(f"{summary['runs']} runs, {summary['diverged']} diverged; rms ||e|| last "
+          f"{spec['windows']['last_window']:g} s: p95 {p95:.4f} m; "
+          f"{summary['runs_per_minute']:.1f} runs/min; results in {args.output}")
+    for r in summary['worst']:
+        print(f"  worst: run {r['run']} rms_e_last {r['rms_e_last']:.4f} m "
+              f"max_e_window {r['max_e_window']:.4f} m "
+              + ' '.join(f'{k}={v:.3g}' for k, v in r.items() if k.startswith('factor_')))
+    return 0
