@@ -22,7 +22,7 @@ from wmr_formation_ros.core.simulation import Scenario
 pytestmark = pytest.mark.skipif(not kernel.COMPILED, reason='numba not installed')
 KINDS = ('proposed', 'comparison')
 INPUTS = {
-    'paper': {},
+    'paper': {'rbf.input': 'paper'},
     'body_velocity': {'rbf.input': 'body_velocity'},
 }
 
@@ -56,7 +56,7 @@ def _closed_loop(scenario, kind, compiled, seconds, overrides=None, moving=False
 @pytest.mark.parametrize('kind', KINDS)
 def test_compiled_step_equals_numpy_reference_step_by_step(kind, mode):
     """From the same random states, every output of a step agrees to 1e-12."""
-    sc = Scenario.load(1, 'default')
+    sc = Scenario.load(1, 'corrected')
     rho, theta = sc.formation()
     view = dict(sc.follower_params(sc.robots[0]), **INPUTS[mode])
     a = build_controller(view, rho, theta, kind, compiled=True)
@@ -78,7 +78,7 @@ def test_compiled_step_equals_numpy_reference_step_by_step(kind, mode):
                                         ('comparison', 'paper')])
 def test_compiled_step_equals_numpy_reference_on_a_long_run(kind, mode):
     """20 s of closed loop: voltages, poses, weights agree to 1e-9 (compiled vs numpy)."""
-    sc = Scenario.load(1, 'default')
+    sc = Scenario.load(1, 'corrected')
     a_ctrl, a_plant, a_u = _closed_loop(sc, kind, True, 20.0, INPUTS[mode])
     b_ctrl, b_plant, b_u = _closed_loop(sc, kind, False, 20.0, INPUTS[mode])
     assert a_ctrl.compiled and not b_ctrl.compiled
@@ -92,7 +92,7 @@ def test_compiled_step_equals_numpy_reference_on_a_long_run(kind, mode):
 @pytest.mark.parametrize('kind', KINDS)
 def test_compiled_step_equals_numpy_with_a_moving_formation(kind):
     """The formation-rate terms (drift with q_dot, R q_dot) agree too."""
-    sc = Scenario.load(2, 'default')
+    sc = Scenario.load(2, 'corrected')
     a_ctrl, _, a_u = _closed_loop(sc, kind, True, 4.0, moving=True)
     b_ctrl, _, b_u = _closed_loop(sc, kind, False, 4.0, moving=True)
     np.testing.assert_allclose(a_u, b_u, rtol=0, atol=1e-9)
@@ -113,7 +113,7 @@ def test_observer_coefficients_equal_the_matrix_exponential():
 
 def test_kernel_moving_formation_terms_match_formation_functions():
     """R q_dot of the kernel is formation_rate_matrix; its output z is (9)."""
-    sc = Scenario.load(1, 'default')
+    sc = Scenario.load(1, 'corrected')
     rho, theta = sc.formation()
     ctrl = build_controller(sc.follower_params(sc.robots[0]), rho, theta, 'proposed')
     p = sc.initial_poses()
@@ -133,7 +133,7 @@ def test_kernel_moving_formation_terms_match_formation_functions():
 def _members(variants):
     out = []
     for scenario, kind, seed, scale in variants:
-        sc = Scenario.load(scenario, 'default')
+        sc = Scenario.load(scenario, 'corrected')
         m = batch.Member.from_scenario(sc, kind, seed=seed)
         if scale != 1.0:
             sim = sc.simulator_params()

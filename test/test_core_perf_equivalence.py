@@ -18,7 +18,7 @@ KEYS = ('rms_e1', 'rms_e2', 'rms_u1', 'rms_u2', 'max_abs_u_applied', 'settling_t
         'rms_velocity_estimation_error', 'max_w1_norm', 'max_w2_norm', 'final_alpha_m1',
         'final_alpha_m2')
 
-# mean over followers of simulate(Scenario.load(k, 'default'), c, duration=20).metrics
+# mean over followers of simulate(Scenario.load(k, 'corrected'), c, duration=20).metrics
 REFERENCE = {
     (1, 'proposed'): (
         0.6066230532777751, 0.1674972555578908, 3.187402041018832, 3.1136824450861953,
@@ -56,7 +56,7 @@ CHAOTIC = {(3, 'comparison'): 1e-4}
 @pytest.mark.parametrize('scenario, kind', sorted(REFERENCE))
 def test_metrics_match_recorded_reference(scenario, kind):
     """20 s of every scenario and law gives the metrics recorded before optimizing."""
-    result = simulate(Scenario.load(scenario, 'default'), kind, duration=20)
+    result = simulate(Scenario.load(scenario, 'corrected'), kind, duration=20)
     for key, expected in zip(KEYS, REFERENCE[(scenario, kind)]):
         got = result.metrics['mean'][key]
         if expected is None:
