@@ -27,7 +27,12 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
-  <!-- numba is optional (extras "fast"): the plant kernel falls back to numpy without it. -->
+  <!-- numba is optional (extras "fast"): the compiled controller and plant kernel
+       (core/kernel.py); without it the nodes run the numpy reference. -->
+  <!-- cma (CMA-ES, `wmr-formation tune`) and dask distributed (`wmr-formation robustness
+       --scheduler`) are used by the offline tools only; PyPI-only, "<name>-pip" keys. -->
+  <exec_depend>python3-cma-pip</exec_depend>
+  <exec_depend>python3-distributed-pip</exec_depend>
   <!-- rosbags (bag reading/writing without ROS) is not packaged for
        Debian/Ubuntu; the rosdep key follows the "<name>-pip" convention for
        PyPI-only packages. Here it is installed from requirements.txt. -->

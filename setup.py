@@ -21,7 +21,7 @@ setup(
     ],
     install_requires=['setuptools', 'numpy', 'pyyaml'],
     extras_require={
-        'tools': ['scipy', 'matplotlib', 'rosbags', 'tqdm'],
+        'tools': ['scipy', 'matplotlib', 'rosbags', 'tqdm', 'cma', 'distributed'],
         'fast': ['numba'],
         'test': ['pytest', 'pytest-timeout'],
     },

@@ -282,21 +282,6 @@ class FormationController:
         """Return True while any formation vector changes (non-zero q_dot or q_ddot)."""
         return bool(self.formation_rates.any())
 
-    def set_formation(self, rho, theta, rates=None):
-        """
-        Set the formation vectors (m, rad; (N,) or scalars) and their rates.
-
-        ``rates`` (N, 4) = ``(rho_dot, theta_dot, rho_ddot, theta_ddot)``; zero when
-        omitted (a constant formation).
-        """
-        rho = np.broadcast_to(np.asarray(rho, dtype=float), (self.n,))
-        theta = np.broadcast_to(np.asarray(theta, dtype=float), (self.n,))
-        validate_formation(rho, theta)
-        self.rho[:] = rho
-        self.theta[:] = theta
-        self.formation_rates[:] = 0.0 if rates is None else np.broadcast_to(
-            np.asarray(rates, dtype=float), (self.n, 4))
-
     def adopt_state(self, old, keep_observer=True):
         """
         Take over the state of controller ``old`` (after a live parameter change).
