@@ -5,9 +5,12 @@ controller: comparison
 variant: corrected            # candidates start from paper.yaml + corrections.yaml
 fixed:
   rbf.input: body_velocity    # the translation-invariant network input (notes, item 15)
+  # both laws share rbf.*: the widths are the proposed run's (config/tuned.yaml)
+  rbf.linear_width: 1.9472331983686446
+  rbf.angular_width: 1.44861528824124
 parameters:
-  comparison.k_1: {low: 0.2, high: 10.0, log: true}
-  comparison.k_2: {low: 1.0, high: 50.0, log: true}
+  comparison.k_1: {low: 0.05, high: 10.0, log: true}
+  comparison.k_2: {low: 0.2, high: 50.0, log: true}
   comparison.delta: {low: 0.01, high: 0.5, log: true}
   comparison.gamma_w[0]: {low: 0.05, high: 200.0, log: true}
   comparison.gamma_w[1]: {low: 0.05, high: 200.0, log: true}
@@ -15,8 +18,6 @@ parameters:
   comparison.gamma_alpha: {low: 0.05, high: 20.0, log: true}
   comparison.omega: {low: 1.01, high: 10.0, log: true}
   comparison.eps_alpha: {low: 0.05, high: 10.0, log: true}
-  rbf.linear_width: {low: 0.1, high: 2.0, log: true}
-  rbf.angular_width: {low: 0.1, high: 2.0, log: true}
 evaluation:
   scenarios: [1, 2, 3]
   duration: 125.66            # s, the full run: the drift after converging is the target
@@ -34,6 +35,10 @@ objective:
   max: 0.5                    # max ||e|| in the window
   last: 1.0                   # max over runs of rms ||e|| in the last window
   effort: 0.001               # mean rms u (V)
-  voltage_limit: 24.0         # V: commanded |u| above it after command_after is penalized
+  # Law (60) has no saturating term: with the commanded peak penalized above 24 V the
+  # search drives k_1, k_2 to their bounds and the network off, and tracks 1.1 m rms
+  # (docs/tuning/comparison_constrained/report.md).  The actuator saturates what it
+  # applies anyway, so the comparison is tuned for tracking under saturation:
+  voltage_limit: 1.0e9        # V: commanded |u| above it after command_after is penalized
   penalty: 1.0                # per V (and per unit of weight norm above weight_bound)
   weight_bound: 1000.0

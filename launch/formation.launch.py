@@ -16,7 +16,8 @@ from wmr_formation_ros.team import launch_node_kwargs, parse_bool, team_specs
 
 ARGUMENTS = (
     ('config', '1', 'scenario 1, 2, 3, a scenario name or a scenario parameter file'),
-    ('variant', 'default', "'paper' (printed values) or 'default' (+ corrections.yaml)"),
+    ('variant', 'default', "'paper' (printed values), 'corrected' (+ corrections.yaml) or "
+     "'default' (+ tuned.yaml)"),
     ('simulator', 'true', 'true: plant_simulator; false: hardware (leader + followers)'),
     ('lockstep', 'false', 'true: the simulator steps the team through /clock'),
     ('visualizer', 'false', 'true: also formation_visualizer (/formation/markers)'),

@@ -15,12 +15,12 @@ CONFIG = ROOT / 'config'
 
 
 def params_files(scenario=1, variant='default'):
-    """``--params-file`` arguments of a shipped scenario."""
-    names = ['paper'] + (['corrections'] if variant == 'default' else []) \
-        + ([f'scenario_{scenario}'] if scenario else [])
+    """``--params-file`` arguments of a shipped scenario (:func:`core.config.scenario_files`)."""
+    from wmr_formation_ros.core.config import scenario_files, variant_files
+    files = scenario_files(scenario, variant) if scenario else variant_files(variant)
     args = []
-    for name in names:
-        args += ['--params-file', str(CONFIG / f'{name}.yaml')]
+    for path in files:
+        args += ['--params-file', str(path)]
     return args
 
 

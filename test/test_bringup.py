@@ -103,7 +103,7 @@ def test_launch_wrapper_matches_bringup(monkeypatch, tmp_path):
             cmd = s.command()
             assert cmd[2] == f'wmr_formation_ros.nodes.{node.kwargs["executable"]}'
             files = [cmd[i + 1] for i, a in enumerate(cmd) if a == '--params-file']
-            assert files == node.kwargs['parameters'][:3]
+            assert files == [p for p in node.kwargs['parameters'] if isinstance(p, str)]
     sim = team_specs('1', lockstep=True, duration=3.0)[0]
     assert dict(sim.parameters) == {'mode': 'lockstep', 'duration': 3.0}
     assert ['-p', 'mode:=lockstep'] == sim.ros_args()[-4:-2]

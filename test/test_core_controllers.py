@@ -22,8 +22,8 @@ THETA = np.array([-np.pi / 4, -np.pi / 3, np.pi / 4])
 
 @pytest.fixture(scope='module')
 def params():
-    """Return one follower's parameters of Scenario 1, default variant."""
-    return Scenario.load(1, 'default').follower_params('follower_1')
+    """Return one follower's parameters of Scenario 1, corrected variant (paper input)."""
+    return Scenario.load(1, 'corrected').follower_params('follower_1')
 
 
 def _set_observer(ctrl, p, z_dot):

@@ -16,7 +16,7 @@ from wmr_formation_ros.core import batch, kernel
 from wmr_formation_ros.core.controllers import build_controller
 from wmr_formation_ros.core.formation import formation_rate_matrix, jacobian, output
 from wmr_formation_ros.core.model import RobotParameters
-from wmr_formation_ros.core.plant import PlantOptions, plant_coefficients, TeamPlant
+from wmr_formation_ros.core.plant import plant_coefficients, PlantOptions, TeamPlant
 from wmr_formation_ros.core.simulation import Scenario
 
 pytestmark = pytest.mark.skipif(not kernel.COMPILED, reason='numba not installed')
@@ -28,7 +28,7 @@ INPUTS = {
 
 
 def _closed_loop(scenario, kind, compiled, seconds, overrides=None, moving=False):
-    """Controller + plant stepped from Python, as the nodes do (lockstep order)."""
+    """Step controller and plant from Python, as the nodes do (lockstep order)."""
     views = [dict(scenario.follower_params(n), **(overrides or {})) for n in scenario.robots]
     rho, theta = scenario.formation()
     ctrl = build_controller(views[0], rho, theta, kind, compiled=compiled)

@@ -16,13 +16,13 @@ LIMIT = 24.0
 @pytest.fixture(scope='module')
 def scenario_1_proposed():
     """Scenario 1, default variant, proposed controller, first 10 s."""
-    return simulate(Scenario.load(1, 'default'), 'proposed', duration=10.0)
+    return simulate(Scenario.load(1, 'corrected'), 'proposed', duration=10.0)
 
 
 @pytest.fixture(scope='module')
 def scenario_2_proposed():
     """Scenario 2, default variant, proposed controller, first 20 s."""
-    return simulate(Scenario.load(2, 'default'), 'proposed', duration=20.0)
+    return simulate(Scenario.load(2, 'corrected'), 'proposed', duration=20.0)
 
 
 def _error_norm(result):
@@ -91,7 +91,7 @@ def test_scenario_2_proposed_converges(scenario_2_proposed):
 @pytest.mark.parametrize('scenario', [1, 2])
 def test_comparison_controller_runs_finite(scenario):
     """The comparison law (60)-(61) runs with finite signals and saturated voltages."""
-    result = simulate(Scenario.load(scenario, 'default'), 'comparison', duration=4.0)
+    result = simulate(Scenario.load(scenario, 'corrected'), 'comparison', duration=4.0)
     assert result.controller == 'comparison'
     _check_bounded(result)
     assert np.abs(result.series['u']).max() > 1.0

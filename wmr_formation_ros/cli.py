@@ -22,7 +22,6 @@ from .core.simulation import Scenario, simulate
 from .results import format_summary, PAPER_TABLE_II, save_run, TABLE_KEYS
 
 
-
 def _overrides(args):
     overrides = {}
     if getattr(args, 'seed', None) is not None:

@@ -28,7 +28,7 @@ import yaml
 
 from .core import batch
 from .core.config import resolve_config
-from .core.perturb import PLANT_FACTORS, perturbed_plant
+from .core.perturb import perturbed_plant, PLANT_FACTORS
 from .core.simulation import Scenario
 
 RUN_METRICS = ('rms_e1', 'rms_e2', 'rms_e_window', 'max_e_window', 'rms_e_last', 'max_e_last',
@@ -75,7 +75,7 @@ def load_distribution(path):
 
 def sample_run(spec, scenario, index):
     """
-    The sampled perturbation of run ``index``: a dict of plain values.
+    Draw the perturbation of run ``index`` (a dict of plain values).
 
     ``factors`` (plant), ``pose_offsets`` (N, 3), ``noise_scale``, ``delay_steps``,
     ``drop_probability``, ``sensor_seed``.
@@ -150,6 +150,9 @@ def run_study(spec, jobs=None, scheduler=None, progress=True):
     scheduler : str, optional
         Address of a Dask distributed scheduler (``tcp://host:8786``); chunks are
         sent to its workers.
+    progress : bool
+        Show a progress bar.
+
     """
     chunks = [list(range(a, min(spec['runs'], a + spec['chunk'])))
               for a in range(0, spec['runs'], spec['chunk'])]

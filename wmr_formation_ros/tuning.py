@@ -71,7 +71,7 @@ class Dimension:
         return float(self.low + x * (self.high - self.low))
 
     def encode(self, value):
-        """Normalized coordinate of ``value``."""
+        """Return the normalized coordinate of ``value``."""
         value = min(max(float(value), self.low), self.high)
         if self.log:
             return (math.log(value) - math.log(self.low)) / (math.log(self.high)
@@ -136,8 +136,8 @@ class Space:
             fixed=dict(doc.get('fixed') or {}),
             scenarios=[int(s) for s in ev.get('scenarios', [1, 2, 3])],
             duration=float(ev.get('duration', 125.66)),
-            transient={int(k): float(v) for k, v in (ev.get('transient') or
-                                                       {1: 5.0, 2: 5.0, 3: 40.0}).items()},
+            transient={int(k): float(v) for k, v in
+                       (ev.get('transient') or {1: 5.0, 2: 5.0, 3: 40.0}).items()},
             command_after=float(ev.get('command_after', 1.0)),
             last_window=float(ev.get('last_window', 20.0)),
             plant_count=int(plants.get('count', 0)), plant_seed=int(plants.get('seed', 1)),
@@ -176,7 +176,7 @@ class Space:
         return out
 
     def initial(self):
-        """Normalized start point: each dimension's ``init`` or the base configuration."""
+        """Return the normalized start: each dimension's ``init`` or the base value."""
         base = self._base_view()
         x0 = []
         for dim in self.dims:
@@ -214,7 +214,7 @@ class Evaluator:
                       for d in space.delays]
 
     def members(self, overrides):
-        """The member runs of one candidate."""
+        """Return the member runs of one candidate."""
         out = []
         for s, j, d in self.cases:
             sc = self.scenarios[s]
@@ -313,7 +313,7 @@ def _nested(flat):
 
 
 def parameter_file_text(overrides, header):
-    """A ROS 2 parameter file (``/**`` section) holding ``overrides``, with a comment header."""
+    """Return a ROS 2 parameter file (``/**``) holding ``overrides``, with a header."""
     body = yaml.safe_dump({'/**': {'ros__parameters': _nested(overrides)}}, sort_keys=True,
                           default_flow_style=None)
     return ''.join(f'# {line}\n' for line in header) + body
@@ -327,7 +327,9 @@ def tune(space, output, generations=20, popsize=12, seed=1, sigma=0.25, resume=F
     Parameters
     ----------
     space : Space
+        The problem.
     output : path
+        Directory of state, history, report and ``tuned.yaml``.
     generations : int
         Generations to run in total (a resumed run continues to this count).
     popsize : int
@@ -338,11 +340,16 @@ def tune(space, output, generations=20, popsize=12, seed=1, sigma=0.25, resume=F
         Initial step size in normalized coordinates.
     resume : bool
         Continue from ``output/state.pkl`` if present.
+    progress : bool
+        Show a progress bar.
+    figures : bool
+        Draw the report's figures.
 
     Returns
     -------
     dict
         The best feasible candidate: ``overrides``, ``objective`` and its terms.
+
     """
     import cma
 
@@ -396,15 +403,16 @@ def tune(space, output, generations=20, popsize=12, seed=1, sigma=0.25, resume=F
 
 
 def best_candidate(history):
-    """The feasible candidate with the smallest objective over all generations."""
-    best = history['initial'] if history['initial'].get('feasible') else None
-    for gen in history['generations']:
-        for r in gen['candidates']:
-            if r.get('feasible') and (best is None or r['objective'] < best['objective']):
-                best = r
-    if best is None:
-        raise RuntimeError('no feasible candidate was found; widen the bounds or the budget')
-    return best
+    """
+    Return the candidate with the smallest objective, feasible ones first.
+
+    When no candidate met the constraints the smallest objective is returned (its
+    ``feasible`` is False and the report says so).
+    """
+    everything = [history['initial']] + [r for gen in history['generations']
+                                         for r in gen['candidates']]
+    feasible = [r for r in everything if r.get('feasible')]
+    return min(feasible or everything, key=lambda r: r['objective'])
 
 
 def write_report(space, history, best, output, figures=True):
@@ -420,8 +428,11 @@ def write_report(space, history, best, output, figures=True):
         objs = [r['objective'] for r in gen['candidates']]
         feas = sum(1 for r in gen['candidates'] if r.get('feasible'))
         lines.append(f'| {g + 1} | {min(objs):.5g} | {feas}/{len(objs)} | {gen["wall_s"]:.1f} |')
+    verdict = ('' if best.get('feasible') else
+               ' **No candidate met every constraint; this is the least bad one.**')
     lines += ['', f'Initial objective {history["initial"]["objective"]:.5g}; '
-              f'best {best["objective"]:.5g}.', '', '| term | initial | best |', '|---|---|---|']
+              f'best {best["objective"]:.5g}.{verdict}', '', '| term | initial | best |',
+              '|---|---|---|']
     for key in ('rms_e_window', 'max_e_window', 'rms_e_last_max', 'rms_u_mean',
                 'max_u_commanded_late', 'max_w_norm'):
         a, b = history['initial'].get(key), best.get(key)

@@ -27,7 +27,7 @@ from . import kernel as K
 from .controllers import build_controller
 from .leader import build_leader
 from .model import RobotParameters
-from .plant import PlantOptions, plant_coefficients, SensorOptions, substeps
+from .plant import plant_coefficients, PlantOptions, SensorOptions, substeps
 from .timing import to_ns
 
 BLOCK_STEPS = 512
@@ -59,6 +59,7 @@ class Member:
         Probability that a pose is lost (independently per robot and step).
     tag : object
         Anything that identifies the member for the caller.
+
     """
 
     simulator: dict
@@ -76,14 +77,14 @@ class Member:
 
     @classmethod
     def from_scenario(cls, scenario, kind=None, **kwargs):
-        """A member that runs ``scenario`` (:class:`.simulation.Scenario`) as configured."""
+        """Build a member that runs ``scenario`` (:class:`.simulation.Scenario`) as configured."""
         return cls(scenario.simulator_params(), scenario.leader_params(),
                    [scenario.follower_params(n) for n in scenario.robots],
                    scenario.initial_poses(), kind=kind, names=list(scenario.robots), **kwargs)
 
     @property
     def n(self):
-        """Number of followers."""
+        """Return the number of followers."""
         return len(self.followers)
 
 
@@ -253,6 +254,7 @@ def run(members, duration, windows=(5.0, 1.0, 20.0), record=False, block=BLOCK_S
         the kernel's two-component series (``u``, ``u_commanded``, ``e_measured``,
         ``z_dot_hat``, ``v_hat``, ``w_norm``, ``alpha_m``, ``error_signal``, ``v``:
         (steps, R, 2)) and ``leader`` (steps, M, 9).
+
     """
     if not members:
         raise ValueError('a batch needs at least one member')
@@ -281,9 +283,8 @@ def run(members, duration, windows=(5.0, 1.0, 20.0), record=False, block=BLOCK_S
     table = np.concatenate([c.table for part in parts for c in part[0]])
     inv_width = np.ascontiguousarray(np.concatenate([c.inv_width_sq for part in parts
                                                      for c in part[0]]))
-    rho = np.concatenate([c.rho for part in parts for c in part[0]])
-    theta = np.concatenate([c.theta for part in parts for c in part[0]])
-    alpha = np.concatenate([c.alpha for part in parts for c in part[0]])
+    form = np.ascontiguousarray(np.concatenate([c.form for part in parts for c in part[0]]))
+    form[:, 2:] = 0.0   # constant formations
     coeffs = np.ascontiguousarray(np.concatenate([part[2] for part in parts]))
     noise_scale = np.concatenate([np.tile(part[4], (m.n, 1)) for m, part in zip(members, parts)])
     world = np.repeat(np.arange(len(members)), counts)
@@ -302,11 +303,13 @@ def run(members, duration, windows=(5.0, 1.0, 20.0), record=False, block=BLOCK_S
     u_hold = np.zeros((n, 2))
     dt_acc = np.zeros(n)
     hist = np.zeros((n, int(delay.max()) + 1, 3))
-    pi1, pi2 = np.zeros((n, 2)), np.zeros((n, 2))
-    initialized = np.zeros(n, dtype=np.bool_)
-    heading = np.zeros(n)
-    have_heading = np.zeros(n, dtype=np.bool_)
+    state = np.zeros((n, K.N_STATE))
+    state[:, K.S_ALPHA:K.S_ALPHA + 2] = np.concatenate([c.alpha for part in parts
+                                                        for c in part[0]])
+    flags = np.zeros((n, 2), dtype=np.bool_)
     w = np.zeros((n, 2, rbf.size))
+    inp = np.zeros((n, K.N_IN))
+    out = np.zeros((n, K.N_OUT))
     acc = np.zeros((n, K.N_ACC))
     acc[:, K.A_LAST_ABOVE] = -1.0
     t_plant = np.zeros(n)
@@ -335,13 +338,14 @@ def run(members, duration, windows=(5.0, 1.0, 20.0), record=False, block=BLOCK_S
             if drng is not None:
                 drop[:, o:o + m.n] = drng.random((k1 - k0, m.n)) < m.drop_probability
         fn(k0, k1, period, nsub, sub_dt, rk4, t_plant, world, ref, noise, noise_scale, delay,
-           drop, table, rho, theta, rbf.centers, inv_width, rbf.code, coeffs, p, v, u_hold,
-           dt_acc, hist, pi1, pi2, initialized, heading, have_heading, w, alpha, win_steps,
-           acc, record, rec_pose, rec_meas, rec2)
+           drop, table, form, rbf.centers, inv_width, rbf.code, coeffs, p, v, u_hold,
+           dt_acc, hist, state, flags, w, inp, out, win_steps, acc, record, rec_pose,
+           rec_meas, rec2)
         if ticker is not None:
             ticker.update(k1 - k0)
     if ticker is not None:
         ticker.close()
+    alpha = state[:, K.S_ALPHA:K.S_ALPHA + 2].copy()
     result = BatchResult(list(members), offsets, acc, w, alpha, period, steps)
     if record:
         names = ('u', 'u_commanded', 'e_measured', 'z_dot_hat', 'v_hat', 'w_norm', 'alpha_m',

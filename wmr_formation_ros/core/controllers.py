@@ -147,7 +147,6 @@ class ObserverOptions:
                    float(_positive(params, prefix + 'velocity_limit', allow_zero=True)))
 
 
-
 @dataclass
 class ControlOutput:
     """What one control step computed, per follower (for publishing and metrics)."""
@@ -178,18 +177,22 @@ def gain_table(gains, kind, nominal, voltage_limit, observer, n=1):
     Parameters
     ----------
     gains : ProposedGains or ComparisonGains
+        The validated gain set.
     kind : {'proposed', 'comparison'}
+        Control law.
     nominal : RobotParameters
         Model of the decoupling matrix ``D_hat`` (13) and of ``b`` in (60).
     voltage_limit : float
         V, per-wheel saturation.
     observer : ObserverOptions
+        Observer discretization, initialization and velocity limit.
     n : int
         Number of identical rows.
 
     Returns
     -------
     numpy.ndarray, (n, kernel.N_GAINS)
+
     """
     row = np.zeros(K.N_GAINS)
     g = gains
@@ -243,6 +246,7 @@ class FormationController:
         Per-robot RBF widths as ``1 / c^2``.
     compiled : bool, optional
         Use the compiled kernel (default: when numba is available).
+
     """
 
     name = None
@@ -253,11 +257,22 @@ class FormationController:
         self.nominal = nominal
         self.rbf = rbf
         self.voltage_limit = float(voltage_limit)
-        self.rho = np.array(rho, dtype=float).reshape(-1)
-        self.theta = np.array(theta, dtype=float).reshape(-1)
-        validate_formation(self.rho, self.theta)
-        n = self.rho.shape[0]
+        rho = np.array(rho, dtype=float).reshape(-1)
+        theta = np.array(theta, dtype=float).reshape(-1)
+        validate_formation(rho, theta)
+        n = rho.shape[0]
         self.n = n
+        # packed per-robot arrays shared with the compiled kernel (kernel.N_FORM, N_STATE);
+        # the attributes below are views into them and are only ever written in place
+        self.form = np.zeros((n, K.N_FORM))
+        self.state = np.zeros((n, K.N_STATE))
+        self.flags = np.zeros((n, 2), dtype=np.bool_)
+        self.form[:, 0], self.form[:, 1] = rho, theta
+        self.rho, self.theta = self.form[:, 0], self.form[:, 1]
+        self.formation_rates = self.form[:, 2:6]   # rho_dot, theta_dot, rho_ddot, theta_ddot
+        self.heading = self.state[:, K.S_HEADING]
+        self.alpha = self.state[:, K.S_ALPHA:K.S_ALPHA + 2]
+        self._have_heading = self.flags[:, 1]
         self.table = (gain_table(gains, self.name, nominal, voltage_limit, observer, n)
                       if table is None else np.ascontiguousarray(table, dtype=float))
         if self.table.shape != (n, K.N_GAINS):
@@ -265,17 +280,16 @@ class FormationController:
         self.inv_width_sq = np.ascontiguousarray(
             np.broadcast_to(rbf.inv_width_sq, (n,) + rbf.inv_width_sq.shape)
             if inv_width_sq is None else inv_width_sq, dtype=float)
-        self.observer = HighGainObserver(n, self.table[:, K.G_DELTA],
-                                         self.table[:, K.G_GAMMA1], observer.discretization,
-                                         observer.initialization, observer.velocity_limit)
+        self.observer = HighGainObserver(
+            n, self.table[:, K.G_DELTA], self.table[:, K.G_GAMMA1], observer.discretization,
+            observer.initialization, observer.velocity_limit,
+            storage=(self.state[:, K.S_PI1:K.S_PI1 + 2], self.state[:, K.S_PI2:K.S_PI2 + 2],
+                     self.flags[:, 0]))
         self.w = np.zeros((n, 2, rbf.size))
-        self.alpha = np.tile(gains.alpha_m_initial, (n, 1))
-        self.heading = np.zeros(n)
-        self._have_heading = np.zeros(n, dtype=bool)
-        self.formation_rates = np.zeros((n, 4))  # rho_dot, theta_dot, rho_ddot, theta_ddot
+        self.alpha[...] = gains.alpha_m_initial
         self.compiled = K.COMPILED if compiled is None else bool(compiled and K.COMPILED)
-        self._ref = np.empty((n, 6))
-        self._dt = np.empty(n)
+        self._inp = np.empty((n, K.N_IN))
+        self._valid = np.empty(n, dtype=np.bool_)
 
     @property
     def formation_moving(self):
@@ -296,13 +310,13 @@ class FormationController:
             return False
         self.w[...] = old.w
         self.alpha[...] = old.alpha
-        self.heading = old.heading.copy()
-        self._have_heading = old._have_heading.copy()
-        self.formation_rates = old.formation_rates.copy()
+        self.heading[...] = old.heading
+        self._have_heading[...] = old._have_heading
+        self.formation_rates[...] = old.formation_rates
         if keep_observer:
-            self.observer.pi1 = old.observer.pi1.copy()
-            self.observer.pi2 = old.observer.pi2.copy()
-            self.observer.initialized = old.observer.initialized.copy()
+            self.observer.pi1[...] = old.observer.pi1
+            self.observer.pi2[...] = old.observer.pi2
+            self.observer.initialized[...] = old.observer.initialized
         return True
 
     def set_formation(self, rho, theta, rates=None):
@@ -322,6 +336,7 @@ class FormationController:
             ``(rho_dot, theta_dot, rho_ddot, theta_ddot)`` (m/s, rad/s, m/s^2,
             rad/s^2); unchanged when None.
 
+
         """
         self.rho[...] = rho
         self.theta[...] = theta
@@ -337,12 +352,15 @@ class FormationController:
             self.w[mask] = 0.0
             self.alpha[mask] = self.gains.alpha_m_initial
 
-    def _reference(self, z_d, z_d_dot, z_d_ddot):
-        ref = self._ref
-        ref[:, 0:2] = z_d
-        ref[:, 2:4] = z_d_dot
-        ref[:, 4:6] = z_d_ddot
-        return ref
+    def _input(self, pose, z_d, z_d_dot, z_d_ddot, dt):
+        """Pack one step's inputs into the kernel's (N, ``N_IN``) row layout."""
+        inp = self._inp
+        inp[:, 0:3] = pose
+        inp[:, 3:5] = z_d
+        inp[:, 5:7] = z_d_dot
+        inp[:, 7:9] = z_d_ddot
+        inp[:, 9] = dt
+        return inp
 
     def step(self, pose, z_d, z_d_dot, z_d_ddot, dt):
         """
@@ -364,23 +382,17 @@ class FormationController:
             heading and adaptive state untouched and gets zero voltage (its other
             outputs are NaN): one corrupted measurement never poisons the state nor
             reaches a motor.
+
         """
         if not self.compiled:
             return self.step_numpy(pose, z_d, z_d_dot, z_d_ddot, dt)
-        n = self.n
-        pose = np.ascontiguousarray(pose, dtype=float).reshape(n, 3)
-        ref = self._reference(z_d, z_d_dot, z_d_ddot)
-        self._dt[:] = dt
-        obs = self.observer
-        out = [np.empty((n, 2)) for _ in range(8)]
-        valid = np.empty(n, dtype=np.bool_)
-        K.control_step(pose, ref, self._dt, self.table, self.rho, self.theta,
-                       self.formation_rates, self.rbf.centers, self.inv_width_sq, self.rbf.code,
-                       obs.pi1, obs.pi2, obs.initialized, self.heading, self._have_heading,
-                       self.w, self.alpha, *out, valid)
-        u, u_cmd, z, e, z_dot_hat, v_hat, signal, w_norm = out
-        return ControlOutput(u=u, u_commanded=u_cmd, z=z, e=e, z_dot_hat=z_dot_hat,
-                             v_hat=v_hat, error_signal=signal, w_norm=w_norm,
+        inp = self._input(np.reshape(pose, (self.n, 3)), z_d, z_d_dot, z_d_ddot, dt)
+        out = np.empty((self.n, K.N_OUT))
+        K.control_step(inp, self.table, self.form, self.rbf.centers, self.inv_width_sq,
+                       self.rbf.code, self.state, self.flags, self.w, out, self._valid)
+        return ControlOutput(u=out[:, 0:2], u_commanded=out[:, 2:4], z=out[:, 4:6],
+                             e=out[:, 6:8], z_dot_hat=out[:, 8:10], v_hat=out[:, 10:12],
+                             error_signal=out[:, 12:14], w_norm=out[:, 14:16],
                              alpha_m=self.alpha.copy())
 
     # ---- the readable numpy reference --------------------------------------------------------
@@ -389,7 +401,7 @@ class FormationController:
         """:meth:`step` in vectorized numpy (the reference; the fallback without numba)."""
         n = self.n
         pose = np.array(pose, dtype=float).reshape(n, 3)
-        ref = self._reference(z_d, z_d_dot, z_d_ddot).copy()
+        ref = self._input(pose, z_d, z_d_dot, z_d_ddot, dt)[:, 3:9].copy()
         dt = np.broadcast_to(np.asarray(dt, dtype=float), (n,)).copy()
         valid = np.isfinite(pose).all(axis=1) & np.isfinite(ref).all(axis=1)
         if valid.all():
@@ -418,7 +430,7 @@ class FormationController:
         fresh = ~self._have_heading
         unwrapped[fresh] = yaw[fresh]
         self._have_heading[:] = True
-        self.heading = unwrapped
+        self.heading[...] = unwrapped
         return unwrapped
 
     def _observe(self, pose, dt):
@@ -548,7 +560,7 @@ CONTROLLER_CLASSES = {'proposed': ProposedController, 'comparison': ComparisonCo
 
 
 def build_gains(params, kind):
-    """Validated gain set of law ``kind`` from dotted parameters."""
+    """Return the validated gain set of law ``kind`` from dotted parameters."""
     return (ProposedGains if kind == 'proposed' else ComparisonGains).from_params(params)
 
 
@@ -571,6 +583,7 @@ def build_controller(params, rho, theta, kind=None, compiled=None):
     Returns
     -------
     FormationController
+
     """
     kind = str(params['controller']) if kind is None else kind
     if kind not in CONTROLLERS:

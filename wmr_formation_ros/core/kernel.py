@@ -45,6 +45,14 @@ INPUT_PAPER = 0   # x_hat = (x, y, phi, v1_hat, v2_hat), world-frame output, as 
 INPUT_BODY = 1    # x_hat = (v1_hat, v2_hat), output expressed in the body frame (notes item 15)
 INPUT_DIMENSIONS = {INPUT_PAPER: 5, INPUT_BODY: 2}
 
+# ---- packed per-robot arrays of the control step ------------------------------------------
+N_IN = 10      # pose (3), reference (6), dt
+N_FORM = 6     # rho, theta, rho_dot, theta_dot, rho_ddot, theta_ddot
+S_PI1, S_PI2, S_HEADING, S_ALPHA = 0, 2, 4, 5
+N_STATE = 7    # pi_1 (2), pi_2 (2), unwrapped heading, alpha_M_hat (2)
+O_U, O_UCMD, O_Z, O_E, O_ZDOT_HAT, O_V_HAT, O_SIGNAL, O_WNORM = range(0, 16, 2)
+N_OUT = 16
+
 # ---- plant coefficient table: one row per robot --------------------------------------------
 # [m, I, K_1, 2 K_2 / r^2, m_c d, b, r, viscous, coulomb, amplitude, frequency,
 #  map00, map01, map10, map11]
@@ -59,7 +67,7 @@ DIVERGENCE_ERROR = 1.0e3   # m: a robot this far from its place has diverged; it
 SETTLING_THRESHOLD = 0.1   # m (metrics.SETTLING_THRESHOLD)
 
 # ---- recorded series of a batch run (steps, robots, 2) -------------------------------------
-(S_U, S_UCMD, S_E_MEAS, S_ZDOT_HAT, S_V_HAT, S_W_NORM, S_ALPHA, S_SIGNAL, S_V) = range(9)
+(R_U, R_UCMD, R_E_MEAS, R_ZDOT_HAT, R_V_HAT, R_W_NORM, R_ALPHA, R_SIGNAL, R_V) = range(9)
 N_SERIES2 = 9
 
 
@@ -127,44 +135,47 @@ def observer_coefficients(delta, gamma_1, dt, out):
 
 
 @_njit()
-def control_robot(i, pose, ref, dt, gains, rho, theta, rates, centers, inv_width, mode,
-                  pi1, pi2, initialized, heading, have_heading, w, alpha, xi, coef,
-                  u, u_cmd, z, e, z_dot_hat, v_hat, signal, w_norm):
+def control_robot(i, inp, gains, form, centers, inv_width, mode, state, flags, w, xi, coef,
+                  out):
     """
     One control period of robot ``i``: observer, network, law (33) or (60), laws (31)-(32).
 
-    ``pose`` (N, 3) measured; ``ref`` (N, 6) = ``(x_d, y_d, x_d_dot, y_d_dot,
-    x_d_ddot, y_d_ddot)``; ``dt`` (N,) seconds since the robot's previous step (0 on
-    the first); ``rates`` (N, 4) formation-vector rates ``(rho_dot, theta_dot,
-    rho_ddot, theta_ddot)``.  A robot whose pose or reference is not finite gets
-    zero voltages and keeps its state untouched.  ``xi`` (l,) and ``coef`` (6,)
-    are scratch.  Returns True when the input was valid.
+    Row ``i`` of: ``inp`` (N, ``N_IN``) = measured pose, leader reference
+    ``(x_d, y_d, x_d_dot, y_d_dot, x_d_ddot, y_d_ddot)`` and ``dt`` (s since the
+    robot's previous step, 0 on the first); ``form`` (N, ``N_FORM``) = ``rho``,
+    ``theta`` and the formation-vector rates ``(rho_dot, theta_dot, rho_ddot,
+    theta_ddot)``; ``state`` (N, ``N_STATE``) = observer ``pi_1``, ``pi_2``, unwrapped
+    heading, ``alpha_M_hat``; ``flags`` (N, 2) = observer initialized, heading known;
+    ``w`` (N, 2, l) weights; ``out`` (N, ``N_OUT``) = ``u``, ``u_commanded``, ``z``,
+    ``e``, ``z_dot_hat``, ``v_hat``, error signal, weight norms (pairs).  A robot whose
+    pose or reference is not finite gets zero voltages (other outputs NaN) and keeps
+    its state untouched.  ``xi`` (l,) and ``coef`` (6,) are scratch.  Returns True
+    when the input was valid.
     """
     g = gains[i]
-    x, y, yaw = pose[i, 0], pose[i, 1], pose[i, 2]
-    ok = math.isfinite(x) and math.isfinite(y) and math.isfinite(yaw)
-    for k in range(6):
-        ok = ok and math.isfinite(ref[i, k])
+    x, y, yaw = inp[i, 0], inp[i, 1], inp[i, 2]
+    ok = True
+    for k in range(9):
+        ok = ok and math.isfinite(inp[i, k])
     if not ok:
-        u[i, 0] = 0.0
-        u[i, 1] = 0.0
-        for arr in (u_cmd, z, e, z_dot_hat, v_hat, signal):
-            arr[i, 0] = np.nan
-            arr[i, 1] = np.nan
+        out[i, O_U] = 0.0
+        out[i, O_U + 1] = 0.0
+        for k in range(O_UCMD, O_WNORM):
+            out[i, k] = np.nan
         for k in range(2):
             s = 0.0
             for j in range(w.shape[2]):
                 s += w[i, k, j] * w[i, k, j]
-            w_norm[i, k] = math.sqrt(s)
+            out[i, O_WNORM + k] = math.sqrt(s)
         return False
     # continuous heading (the measured yaw is wrapped)
-    if have_heading[i]:
-        phi = heading[i] + wrap_angle(yaw - heading[i])
+    if flags[i, 1]:
+        phi = state[i, S_HEADING] + wrap_angle(yaw - state[i, S_HEADING])
     else:
         phi = yaw
-        have_heading[i] = True
-    heading[i] = phi
-    r_, th = rho[i], theta[i]
+        flags[i, 1] = True
+    state[i, S_HEADING] = phi
+    r_, th = form[i, 0], form[i, 1]
     psi = phi + th
     c_phi, s_phi = math.cos(phi), math.sin(phi)
     c_psi, s_psi = math.cos(psi), math.sin(psi)
@@ -172,33 +183,33 @@ def control_robot(i, pose, ref, dt, gains, rho, theta, rates, centers, inv_width
     z0, z1 = x + rc, y + rs                                       # (9)
     # high-gain observer (21)-(23)
     delta = g[G_DELTA]
-    step = dt[i]
-    if not initialized[i]:
-        pi2[i, 0] = 0.0
-        pi2[i, 1] = 0.0
+    step = inp[i, 9]
+    if not flags[i, 0]:
+        state[i, S_PI2] = 0.0
+        state[i, S_PI2 + 1] = 0.0
         if g[G_OBS_ZERO_INIT] != 0.0:
-            pi1[i, 0] = 0.0
-            pi1[i, 1] = 0.0
+            state[i, S_PI1] = 0.0
+            state[i, S_PI1 + 1] = 0.0
         else:
-            pi1[i, 0] = z0
-            pi1[i, 1] = z1
-        initialized[i] = True
+            state[i, S_PI1] = z0
+            state[i, S_PI1 + 1] = z1
+        flags[i, 0] = True
     elif step > 0.0:
         if g[G_OBS_EULER] != 0.0:
             kk = step / delta
             for d in range(2):
                 zz = z0 if d == 0 else z1
-                a, b = pi1[i, d], pi2[i, d]
-                pi1[i, d] = a + kk * b
-                pi2[i, d] = b + kk * (-g[G_GAMMA1] * b - a + zz)
+                a, b = state[i, S_PI1 + d], state[i, S_PI2 + d]
+                state[i, S_PI1 + d] = a + kk * b
+                state[i, S_PI2 + d] = b + kk * (-g[G_GAMMA1] * b - a + zz)
         else:
             observer_coefficients(delta, g[G_GAMMA1], step, coef)
             for d in range(2):
                 zz = z0 if d == 0 else z1
-                a, b = pi1[i, d], pi2[i, d]
-                pi1[i, d] = coef[0] * a + coef[1] * b + coef[2] * zz
-                pi2[i, d] = coef[3] * a + coef[4] * b + coef[5] * zz
-    zd0, zd1 = pi2[i, 0] / delta, pi2[i, 1] / delta               # (23)
+                a, b = state[i, S_PI1 + d], state[i, S_PI2 + d]
+                state[i, S_PI1 + d] = coef[0] * a + coef[1] * b + coef[2] * zz
+                state[i, S_PI2 + d] = coef[3] * a + coef[4] * b + coef[5] * zz
+    zd0, zd1 = state[i, S_PI2] / delta, state[i, S_PI2 + 1] / delta   # (23)
     lim = g[G_OBS_VLIM]
     if lim > 0.0:
         zd0 = min(max(zd0, -lim), lim)
@@ -206,7 +217,7 @@ def control_robot(i, pose, ref, dt, gains, rho, theta, rates, centers, inv_width
     # J^{-1} (10), det J = rho cos theta
     det = c_phi * rc + rs * s_phi
     j00, j01, j10, j11 = rc / det, rs / det, -s_phi / det, c_phi / det
-    q0, q1, q2, q3 = rates[i, 0], rates[i, 1], rates[i, 2], rates[i, 3]
+    q0, q1, q2, q3 = form[i, 2], form[i, 3], form[i, 4], form[i, 5]
     moving = q0 != 0.0 or q1 != 0.0 or q2 != 0.0 or q3 != 0.0
     ra, rb = zd0, zd1
     if moving:  # subtract R q_dot, R = dh/dq
@@ -239,17 +250,17 @@ def control_robot(i, pose, ref, dt, gains, rho, theta, rates, centers, inv_width
     rotate = mode == INPUT_BODY and law == LAW_PROPOSED
     if rotate:  # body-frame network output, rotated into the world frame of z
         nn0, nn1 = c_phi * nn0 - s_phi * nn1, s_phi * nn0 + c_phi * nn1
-    e0, e1 = z0 - ref[i, 0], z1 - ref[i, 1]
+    e0, e1 = z0 - inp[i, 3], z1 - inp[i, 4]
     if law == LAW_PROPOSED:
-        ed0, ed1 = zd0 - ref[i, 2], zd1 - ref[i, 3]               # (33)
+        ed0, ed1 = zd0 - inp[i, 5], zd1 - inp[i, 6]               # (33)
         t0, t1 = math.tanh(e0), math.tanh(e1)
         s0 = ed0 + g[G_LP1] * t0                                  # (29)
         s1 = ed1 + g[G_LP2] * t1
         h0, h1 = math.tanh(s0 / g[G_EPS1]), math.tanh(s1 / g[G_EPS2])
-        eta0 = (ref[i, 4] - g[G_KP1] * s0 - g[G_LP1] * (1.0 - t0 * t0) * ed0 - nn0
-                - h0 * alpha[i, 0])                               # (30)
-        eta1 = (ref[i, 5] - g[G_KP2] * s1 - g[G_LP2] * (1.0 - t1 * t1) * ed1 - nn1
-                - h1 * alpha[i, 1])
+        eta0 = (inp[i, 7] - g[G_KP1] * s0 - g[G_LP1] * (1.0 - t0 * t0) * ed0 - nn0
+                - h0 * state[i, S_ALPHA])                         # (30)
+        eta1 = (inp[i, 8] - g[G_KP2] * s1 - g[G_LP2] * (1.0 - t1 * t1) * ed1 - nn1
+                - h1 * state[i, S_ALPHA + 1])
         if moving:  # drift of (12) with the formation-change terms (formation.drift)
             dpsi = v2 + q1
             a0 = -s_phi * v2 * v1 + (-q0 * s_psi - r_ * c_psi * dpsi) * v2
@@ -274,8 +285,8 @@ def control_robot(i, pose, ref, dt, gains, rho, theta, rates, centers, inv_width
         s1 = v2 + g[G_K1] * jz1
         h0, h1 = math.tanh(s0 / g[G_EPS1]), math.tanh(s1 / g[G_EPS2])
         sign = g[G_NN_SIGN]
-        nu0 = -jz0 - g[G_K2] * s0 + sign * nn0 - h0 * alpha[i, 0]  # (60)
-        nu1 = -jz1 - g[G_K2] * s1 + sign * nn1 - h1 * alpha[i, 1]
+        nu0 = -jz0 - g[G_K2] * s0 + sign * nn0 - h0 * state[i, S_ALPHA]  # (60)
+        nu1 = -jz1 - g[G_K2] * s1 + sign * nn1 - h1 * state[i, S_ALPHA + 1]
         if g[G_GENERALIZED] != 0.0:
             c0 = nu0 + nu1 / g[G_B]
             c1 = nu0 - nu1 / g[G_B]
@@ -294,26 +305,27 @@ def control_robot(i, pose, ref, dt, gains, rho, theta, rates, centers, inv_width
             w[i, 0, j] += k0 * (xi[j] * a_s0 - g[G_SW1] * w[i, 0, j])
             w[i, 1, j] += k1 * (xi[j] * a_s1 - g[G_SW2] * w[i, 1, j])
         ga = step * g[G_GA]
-        alpha[i, 0] += ga * (h0 * s0 - g[G_OM1] * (alpha[i, 0] - g[G_AM01]))
-        alpha[i, 1] += ga * (h1 * s1 - g[G_OM2] * (alpha[i, 1] - g[G_AM02]))
+        a0_, a1_ = state[i, S_ALPHA], state[i, S_ALPHA + 1]
+        state[i, S_ALPHA] = a0_ + ga * (h0 * s0 - g[G_OM1] * (a0_ - g[G_AM01]))
+        state[i, S_ALPHA + 1] = a1_ + ga * (h1 * s1 - g[G_OM2] * (a1_ - g[G_AM02]))
     vlim = g[G_VLIM]
-    u_cmd[i, 0], u_cmd[i, 1] = c0, c1
+    out[i, O_UCMD], out[i, O_UCMD + 1] = c0, c1
     if math.isfinite(c0) and math.isfinite(c1):
-        u[i, 0] = min(max(c0, -vlim), vlim)
-        u[i, 1] = min(max(c1, -vlim), vlim)
+        out[i, O_U] = min(max(c0, -vlim), vlim)
+        out[i, O_U + 1] = min(max(c1, -vlim), vlim)
     else:  # a non-finite command never reaches a motor
-        u[i, 0] = 0.0
-        u[i, 1] = 0.0
-    z[i, 0], z[i, 1] = z0, z1
-    e[i, 0], e[i, 1] = e0, e1
-    z_dot_hat[i, 0], z_dot_hat[i, 1] = zd0, zd1
-    v_hat[i, 0], v_hat[i, 1] = v1, v2
-    signal[i, 0], signal[i, 1] = s0, s1
+        out[i, O_U] = 0.0
+        out[i, O_U + 1] = 0.0
+    out[i, O_Z], out[i, O_Z + 1] = z0, z1
+    out[i, O_E], out[i, O_E + 1] = e0, e1
+    out[i, O_ZDOT_HAT], out[i, O_ZDOT_HAT + 1] = zd0, zd1
+    out[i, O_V_HAT], out[i, O_V_HAT + 1] = v1, v2
+    out[i, O_SIGNAL], out[i, O_SIGNAL + 1] = s0, s1
     for k in range(2):
         s = 0.0
         for j in range(n_nodes):
             s += w[i, k, j] * w[i, k, j]
-        w_norm[i, k] = math.sqrt(s)
+        out[i, O_WNORM + k] = math.sqrt(s)
     return True
 
 
@@ -329,6 +341,18 @@ def _control_step(pose, ref, dt, gains, rho, theta, rates, centers, inv_width, m
                                  inv_width, mode, pi1, pi2, initialized, heading, have_heading,
                                  w, alpha, xi, coef, u, u_cmd, z, e, z_dot_hat, v_hat, signal,
                                  w_norm)
+
+
+control_step = _njit()(_control_step)
+
+
+def _control_step(inp, gains, form, centers, inv_width, mode, state, flags, w, out, valid):
+    """Run :func:`control_robot` for every robot (the node's and the team's step)."""
+    xi = np.empty(max(centers.shape[0], 1))
+    coef = np.empty(6)
+    for i in range(inp.shape[0]):
+        valid[i] = control_robot(i, inp, gains, form, centers, inv_width, mode, state, flags, w,
+                                 xi, coef, out)
 
 
 control_step = _njit()(_control_step)
@@ -438,23 +462,24 @@ plant_advance = _njit()(_plant_advance)
 
 
 def _run_batch(k0, k1, period, plant_nsteps, plant_dt, rk4, t_plant, world, ref, noise,
-               noise_scale, delay, drop, gains, rho, theta, centers, inv_width, mode, coeffs,
-               p, v, u_hold, dt_acc, hist, pi1, pi2, initialized, heading, have_heading, w,
-               alpha, windows, acc, record, rec_pose, rec_meas, rec2):
+               noise_scale, delay, drop, gains, form, centers, inv_width, mode, coeffs,
+               p, v, u_hold, dt_acc, hist, state, flags, w, inp, out, windows, acc, record,
+               rec_pose, rec_meas, rec2):
     """
-    Closed loop of every robot over control steps ``k0 .. k1-1`` (robots in parallel).
+    Run the closed loop of every robot over control steps ``k0 .. k1-1`` (in parallel).
 
     Per step ``k`` of robot ``i`` (as :mod:`.simulation` documents): the sensor
     measures ``p + noise[k - k0, i] * noise_scale[i]`` (yaw through a quaternion);
     the controller sees the measurement and reference of step ``k - delay[i]``
     (nothing before), skips the step when ``drop[k - k0, i]`` (the wheels keep the
     last command and the next step integrates over the longer interval); the plant
-    holds the voltages for one period.  ``ref`` (steps, worlds, 6) and
+    holds the voltages for one period.  ``inp``, ``out`` (N, ``N_IN``/``N_OUT``) are
+    scratch rows of :func:`control_robot`.  ``ref`` (steps, worlds, 6) and
     ``world`` (N,) pick each robot's leader.  ``windows`` (N, 3) = step indices
     from which the windowed error, the late command peak and the last-window error
     are accumulated into ``acc`` (N, ``N_ACC``).  With ``record`` the series are
     written for every step: ``rec_pose`` (steps, N, 3) true pose, ``rec_meas``
-    (steps, N, 3) measured, ``rec2`` (``N_SERIES2``, steps, N, 2).
+    (steps, N, 3) measured, ``rec2`` (``N_SERIES2``, steps, N, 2), rows ``R_*``.
     """
     n = p.shape[0]
     n_nodes = max(centers.shape[0], 1)
@@ -462,20 +487,9 @@ def _run_batch(k0, k1, period, plant_nsteps, plant_dt, rk4, t_plant, world, ref,
     for i in _prange(n):
         xi = np.empty(n_nodes)
         coef = np.empty(6)
-        pose1 = np.empty((1, 3))
-        ref1 = np.empty((1, 6))
-        dt1 = np.empty(1)
-        o = np.empty((8, 1, 2))
-        wi = w[i:i + 1]
-        # one-robot views so that control_robot indexes row 0
-        gi, rhoi, thi = gains[i:i + 1], rho[i:i + 1], theta[i:i + 1]
-        ratesi = np.zeros((1, 4))
-        iwi = inv_width[i:i + 1]
-        pi1i, pi2i, ini = pi1[i:i + 1], pi2[i:i + 1], initialized[i:i + 1]
-        hi, hhi, ali = heading[i:i + 1], have_heading[i:i + 1], alpha[i:i + 1]
         wd = world[i]
         lim = gains[i, G_VLIM]
-        r_, th = rho[i], theta[i]
+        r_, th = form[i, 0], form[i, 1]
         t = t_plant[i]
         for k in range(k0, k1):
             if acc[i, A_DIVERGED] != 0.0:
@@ -495,17 +509,16 @@ def _run_batch(k0, k1, period, plant_nsteps, plant_dt, rk4, t_plant, world, ref,
                     rec_meas[k, i, c] = hist[i, slot, c]
             if kd >= 0 and not drop[k - k0, i]:
                 ds = kd % depth
-                pose1[0, 0], pose1[0, 1], pose1[0, 2] = hist[i, ds, 0], hist[i, ds, 1], \
-                    hist[i, ds, 2]
+                for c in range(3):
+                    inp[i, c] = hist[i, ds, c]
                 for c in range(6):
-                    ref1[0, c] = ref[kd, wd, c]
-                dt1[0] = dt_acc[i]
-                control_robot(0, pose1, ref1, dt1, gi, rhoi, thi, ratesi, centers, iwi, mode,
-                              pi1i, pi2i, ini, hi, hhi, wi, ali, xi, coef,
-                              o[0], o[1], o[2], o[3], o[4], o[5], o[6], o[7])
-                u_hold[i, 0], u_hold[i, 1] = o[0, 0, 0], o[0, 0, 1]
+                    inp[i, 3 + c] = ref[kd, wd, c]
+                inp[i, 9] = dt_acc[i]
+                control_robot(i, inp, gains, form, centers, inv_width, mode, state, flags, w,
+                              xi, coef, out)
+                u_hold[i, 0], u_hold[i, 1] = out[i, O_U], out[i, O_U + 1]
                 dt_acc[i] = period
-                ucmd = max(abs(o[1, 0, 0]), abs(o[1, 0, 1]))
+                ucmd = max(abs(out[i, O_UCMD]), abs(out[i, O_UCMD + 1]))
                 if not math.isfinite(ucmd):
                     ucmd = math.inf
                 acc[i, A_MAX_UCMD] = max(acc[i, A_MAX_UCMD], ucmd)
@@ -513,29 +526,29 @@ def _run_batch(k0, k1, period, plant_nsteps, plant_dt, rk4, t_plant, world, ref,
                     acc[i, A_MAX_UCMD_LATE] = max(acc[i, A_MAX_UCMD_LATE], ucmd)
                 if ucmd > lim:
                     acc[i, A_SATURATED] += 1.0
-                acc[i, A_MAX_W1] = max(acc[i, A_MAX_W1], o[7, 0, 0])
-                acc[i, A_MAX_W2] = max(acc[i, A_MAX_W2], o[7, 0, 1])
+                acc[i, A_MAX_W1] = max(acc[i, A_MAX_W1], out[i, O_WNORM])
+                acc[i, A_MAX_W2] = max(acc[i, A_MAX_W2], out[i, O_WNORM + 1])
                 if record:
                     for c in range(2):
-                        rec2[S_UCMD, k, i, c] = o[1, 0, c]
-                        rec2[S_E_MEAS, k, i, c] = o[3, 0, c]
-                        rec2[S_ZDOT_HAT, k, i, c] = o[4, 0, c]
-                        rec2[S_V_HAT, k, i, c] = o[5, 0, c]
-                        rec2[S_W_NORM, k, i, c] = o[7, 0, c]
-                        rec2[S_ALPHA, k, i, c] = alpha[i, c]
-                        rec2[S_SIGNAL, k, i, c] = o[6, 0, c]
+                        rec2[R_UCMD, k, i, c] = out[i, O_UCMD + c]
+                        rec2[R_E_MEAS, k, i, c] = out[i, O_E + c]
+                        rec2[R_ZDOT_HAT, k, i, c] = out[i, O_ZDOT_HAT + c]
+                        rec2[R_V_HAT, k, i, c] = out[i, O_V_HAT + c]
+                        rec2[R_W_NORM, k, i, c] = out[i, O_WNORM + c]
+                        rec2[R_ALPHA, k, i, c] = state[i, S_ALPHA + c]
+                        rec2[R_SIGNAL, k, i, c] = out[i, O_SIGNAL + c]
             else:
                 if kd >= 0:
                     dt_acc[i] += period
                 if record:
                     for c in range(2):
-                        rec2[S_UCMD, k, i, c] = np.nan
-                        rec2[S_E_MEAS, k, i, c] = np.nan
-                        rec2[S_ZDOT_HAT, k, i, c] = np.nan
-                        rec2[S_V_HAT, k, i, c] = np.nan
-                        rec2[S_W_NORM, k, i, c] = np.nan
-                        rec2[S_ALPHA, k, i, c] = alpha[i, c]
-                        rec2[S_SIGNAL, k, i, c] = np.nan
+                        rec2[R_UCMD, k, i, c] = np.nan
+                        rec2[R_E_MEAS, k, i, c] = np.nan
+                        rec2[R_ZDOT_HAT, k, i, c] = np.nan
+                        rec2[R_V_HAT, k, i, c] = np.nan
+                        rec2[R_W_NORM, k, i, c] = np.nan
+                        rec2[R_ALPHA, k, i, c] = state[i, S_ALPHA + c]
+                        rec2[R_SIGNAL, k, i, c] = np.nan
             # true error and velocity-estimation error at step k (before the hold)
             psi = p[i, 2] + th
             cps, sps = math.cos(psi), math.sin(psi)
@@ -558,10 +571,10 @@ def _run_batch(k0, k1, period, plant_nsteps, plant_dt, rk4, t_plant, world, ref,
             zt0 = math.cos(phi) * v[i, 0] - r_ * sps * v[i, 1]
             zt1 = math.sin(phi) * v[i, 0] + r_ * cps * v[i, 1]
             if kd >= 0 and not drop[k - k0, i]:
-                ve0, ve1 = o[4, 0, 0] - zt0, o[4, 0, 1] - zt1
+                ve0, ve1 = out[i, O_ZDOT_HAT] - zt0, out[i, O_ZDOT_HAT + 1] - zt1
                 acc[i, A_SUM_VEL_ERR] += ve0 * ve0 + ve1 * ve1
             if record:
-                rec2[S_V, k, i, 0], rec2[S_V, k, i, 1] = v[i, 0], v[i, 1]
+                rec2[R_V, k, i, 0], rec2[R_V, k, i, 1] = v[i, 0], v[i, 1]
             # plant: zero-order hold over one period
             u0, u1 = u_hold[i, 0], u_hold[i, 1]
             if not math.isfinite(u0):
@@ -574,7 +587,7 @@ def _run_batch(k0, k1, period, plant_nsteps, plant_dt, rk4, t_plant, world, ref,
             acc[i, A_SUM_U2] += u1 * u1
             acc[i, A_MAX_U] = max(acc[i, A_MAX_U], max(abs(u0), abs(u1)))
             if record:
-                rec2[S_U, k, i, 0], rec2[S_U, k, i, 1] = u0, u1
+                rec2[R_U, k, i, 0], rec2[R_U, k, i, 1] = u0, u1
             plant_robot(i, coeffs, p, v, u0, u1, t, plant_nsteps, plant_dt, rk4)
             t += period
             acc[i, A_STEPS] += 1.0

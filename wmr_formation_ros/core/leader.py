@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .model import kinematics, reduced_acceleration, RobotParameters
 from . import kernel
+from .model import kinematics, reduced_acceleration, RobotParameters
 from .plant import PlantOptions, substeps, TeamPlant
 from .reference import extrapolate
 
@@ -104,7 +104,7 @@ class OpenLoopWMRLeader(Leader):
         return self.plant.v
 
     def trajectory(self, times):
-        """The compiled form of :meth:`reference` over increasing ``times`` (s) from rest."""
+        """Return :meth:`reference` over increasing ``times`` (s) from rest, compiled."""
         times = np.asarray(times, dtype=float)
         if not kernel.COMPILED or len(times) == 0 or times[0] != 0.0:
             return super().trajectory(times)

@@ -57,7 +57,7 @@ class HighGainObserver:
     """Eqs. (21)-(23) for N followers, each output ``z_i`` in R^2."""
 
     def __init__(self, n_robots, delta, gamma_1, discretization='exact',
-                 initialization='first_measurement', velocity_limit=0.0):
+                 initialization='first_measurement', velocity_limit=0.0, storage=None):
         if discretization not in DISCRETIZATIONS:
             raise ValueError(f"parameter 'observer.discretization' must be one of "
                              f'{DISCRETIZATIONS}, not {discretization!r}')
@@ -69,9 +69,12 @@ class HighGainObserver:
         self.discretization = discretization
         self.initialization = initialization
         self.velocity_limit = float(velocity_limit)
-        self.pi1 = np.zeros((n_robots, 2))
-        self.pi2 = np.zeros((n_robots, 2))
-        self.initialized = np.zeros(n_robots, dtype=bool)
+        # ``storage = (pi1, pi2, initialized)``: arrays (views) the state lives in,
+        # shared with the compiled kernel; always written in place
+        if storage is None:
+            storage = (np.zeros((n_robots, 2)), np.zeros((n_robots, 2)),
+                       np.zeros(n_robots, dtype=bool))
+        self.pi1, self.pi2, self.initialized = storage
         self._cache_dt = None
 
     def reset(self, z=None, mask=None):
@@ -152,7 +155,8 @@ class HighGainObserver:
         if any_fresh:  # freshly initialized robots keep their initial state
             pi1[fresh] = self.pi1[fresh]
             pi2[fresh] = self.pi2[fresh]
-        self.pi1, self.pi2 = pi1, pi2
+        self.pi1[...] = pi1
+        self.pi2[...] = pi2
         return self.rate()
 
     def rate(self):

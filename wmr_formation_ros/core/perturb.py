@@ -13,7 +13,7 @@ from dataclasses import replace
 import numpy as np
 
 from .model import RobotParameters
-from .plant import PlantOptions, plant_coefficients
+from .plant import plant_coefficients, PlantOptions
 
 PLANT_FACTORS = ('m_c', 'I_c', 'friction', 'K_tau', 'r', 'disturbance')
 
@@ -30,6 +30,7 @@ def perturbed_plant(simulator_params, factors, n):
         Relative factors keyed by :data:`PLANT_FACTORS` (missing = 1).
     n : int
         Number of robots.
+
     """
     unknown = set(factors) - set(PLANT_FACTORS)
     if unknown:
@@ -58,12 +59,12 @@ def sample_factors(rng, spread, count):
 
 
 def stack_views(views, overrides):
-    """Copies of follower parameter views with ``overrides`` applied (dotted keys)."""
+    """Return copies of follower parameter views with ``overrides`` applied."""
     return [dict(v, **overrides) for v in views]
 
 
 def broadcast_value(current, value):
-    """A scalar tuned value applied to a scalar or to every component of a vector parameter."""
+    """Apply a scalar tuned value to a scalar or to every component of a vector."""
     if isinstance(current, (list, tuple, np.ndarray)):
         return [float(value)] * len(current)
     return float(value)

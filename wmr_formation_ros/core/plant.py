@@ -166,6 +166,7 @@ class TeamPlant:
         Integrate with the compiled kernel when numba is available.
     coefficients : numpy.ndarray, (N, kernel.N_PLANT), optional
         Per-robot plant coefficients (:func:`plant_coefficients`), e.g. perturbed plants.
+
     """
 
     def __init__(self, robot: RobotParameters, options: PlantOptions, initial_poses,

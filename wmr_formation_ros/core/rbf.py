@@ -42,6 +42,7 @@ class RBFBasis:
         Node widths ``c_j`` (same units as the input), positive.
     mode : str
         ``'paper'`` or ``'body_velocity'`` (module docstring).
+
     """
 
     def __init__(self, centers, widths, mode='paper'):

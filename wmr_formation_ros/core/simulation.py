@@ -166,6 +166,7 @@ def simulate(scenario, controller=None, duration=None, progress=None):
         ``w_norm``, ``alpha_m``, ``error_signal`` (K, N, 2) and ``leader``,
         ``leader_dot``, ``leader_ddot`` (K, 3); ``metrics`` of
         :func:`.metrics.compute_metrics`.
+
     """
     duration = scenario.duration if duration is None else float(duration)
     member = Member.from_scenario(scenario, controller)
