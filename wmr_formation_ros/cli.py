@@ -164,6 +164,11 @@ def cmd_metrics(args):
     from .core.metrics import compute_metrics
     series, info = read_series(args.bag)
     metrics = compute_metrics(series, info['robots'])
+    if args.check:   # verdicts only (the metrics still go to --output)
+        from .sysid import check_bag
+        if args.output:
+            Path(args.output).write_text(json.dumps(metrics, indent=2) + '\n')
+        return check_bag(args.bag, args.check, series, info, metrics)
     metrics['run'] = {'bag': str(args.bag), 'scenario': info['config'],
                       'variant': info['variant'], 'mode': info['mode'],
                       'robots': info['robots']}
@@ -243,7 +248,12 @@ def build_parser():
     p = sub.add_parser('metrics', help='recompute metrics.json from a bag')
     p.add_argument('bag')
     p.add_argument('--output', metavar='FILE', help='default: print the JSON')
+    p.add_argument('--check', metavar='FILE.yaml',
+                   help='print pass/fail against the thresholds in FILE (core/checks.py); '
+                   'exit status 1 if any fails')
     p.set_defaults(func=cmd_metrics)
+    from .sysid import register as register_identification
+    register_identification(sub)   # identify, parity
     return parser
 
 

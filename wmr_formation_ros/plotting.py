@@ -36,7 +36,8 @@ def _time_panel(ax, t, data, robots, title, clip=None):
         ax.set_ylim(-min(clip, finite.max()), min(clip, finite.max()))
 
 
-def _save(fig, path, title):
+def save_figure(fig, path, title):
+    """Title, lay out, write (PNG, 90 dpi) and close a figure; returns the path."""
     if title:
         fig.suptitle(title)
     fig.tight_layout()
@@ -63,7 +64,7 @@ def plot_run(series, robots, path, title=''):
     for ax, data, label, clip in panels:
         _time_panel(ax, t, data, robots, label, clip)
     axes[0, 1].legend(fontsize=6, ncol=2)
-    return _save(fig, path, title)
+    return save_figure(fig, path, title)
 
 
 def plot_overview(series, robots, path, title=''):
@@ -73,4 +74,4 @@ def plot_overview(series, robots, path, title=''):
     _time_panel(axes[1], series['t'], series['e'], robots, 'formation errors (m)')
     _time_panel(axes[2], series['t'], series['u'], robots, 'wheel voltages (V)')
     axes[1].legend(fontsize=6, ncol=2)
-    return _save(fig, path, title)
+    return save_figure(fig, path, title)

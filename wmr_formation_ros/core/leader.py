@@ -16,7 +16,7 @@ from .model import kinematics, reduced_acceleration, RobotParameters
 from .plant import PlantOptions, TeamPlant
 from .reference import extrapolate
 
-LEADERS = ('open_loop_wmr', 'epitrochoid', 'line', 'figure_eight')
+LEADERS = ('open_loop_wmr', 'epitrochoid', 'line', 'figure_eight', 'excitation_wmr')
 
 
 @dataclass
@@ -124,6 +124,56 @@ class OpenLoopWMRLeader(Leader):
         return Reference(t, p[0].copy(), dp[0], ddp)
 
 
+class ExcitationWMRLeader(OpenLoopWMRLeader):
+    """
+    The open-loop WMR leader with chirps added to ``u_ad``: a trajectory for identification.
+
+    ``u(t) = u_ad + a_c sin(phi_up(tau)) (1, 1) + a_d sin(phi_down(tau)) (1, -1)``,
+    ``tau = t mod T``: the common (forward) part sweeps ``f_0 -> f_1`` Hz and the
+    differential (turning) part ``f_1 -> f_0`` over ``T`` seconds, so the followers
+    accelerate and turn at every frequency of the band and the two channels are not
+    correlated (:mod:`core.identification`).  The voltage is held for ``hold`` seconds
+    at a time (zero-order hold, like a control period).
+    """
+
+    def __init__(self, robot, u_ad, initial_pose, dt, integrator, amplitude, band, period,
+                 hold=0.02):
+        super().__init__(robot, u_ad, initial_pose, dt, integrator)
+        self.base = self.u.copy()
+        self.amplitude = np.asarray(amplitude, dtype=float).reshape(2)
+        self.band = np.asarray(band, dtype=float).reshape(2)
+        self.period, self.hold = float(period), float(hold)
+        if not (self.period > 0.0 and self.hold > 0.0):
+            raise ValueError('leader.excitation_period and leader.excitation_hold must be > 0')
+
+    def voltage(self, t):
+        """Return the leader's wheel voltages (1, 2) at time ``t``, V."""
+        tau = t % self.period
+        f0, f1 = self.band
+        sweep = (f1 - f0) * tau ** 2 / (2.0 * self.period)
+        up = np.sin(2.0 * np.pi * (f0 * tau + sweep))
+        down = np.sin(2.0 * np.pi * (f1 * tau - sweep))
+        return self.base + self.amplitude[0] * up * np.array([[1.0, 1.0]]) \
+            + self.amplitude[1] * down * np.array([[1.0, -1.0]])
+
+    def reset(self):
+        """Back to the initial pose at rest with the voltage of t = 0."""
+        super().reset()
+        if hasattr(self, 'base'):
+            self.u = self.base.copy()
+
+    def reference(self, t):
+        """Integrate to ``t`` holding the voltage ``hold`` s at a time; return the reference."""
+        if t < self.t - 1e-12:
+            raise ValueError(f'open-loop leader cannot go back in time ({t} < {self.t})')
+        while t - self.t > self.hold:
+            self.u = self.voltage(self.t)
+            self.plant.advance(self.u, self.hold)
+            self.t += self.hold
+        self.u = self.voltage(self.t)
+        return super().reference(t)
+
+
 class PlanarCurveLeader(Leader):
     """
     A leader moving forward along a smooth curve; heading is its tangent.
@@ -211,6 +261,13 @@ def build_leader(params):
         return OpenLoopWMRLeader(RobotParameters.from_params(params), params['leader.u_ad'],
                                  params.get('leader.initial_pose', [0.0, 0.0, 0.0]),
                                  float(params['plant.dt']), str(params['plant.integrator']))
+    if kind == 'excitation_wmr':
+        return ExcitationWMRLeader(
+            RobotParameters.from_params(params), params['leader.u_ad'],
+            params.get('leader.initial_pose', [0.0, 0.0, 0.0]), float(params['plant.dt']),
+            str(params['plant.integrator']), params['leader.excitation_amplitude'],
+            params['leader.excitation_band'], float(params['leader.excitation_period']),
+            float(params.get('leader.excitation_hold', 0.02)))
     if kind == 'epitrochoid':
         return EpitrochoidLeader(params['leader.center'], params['leader.radii'],
                                  params['leader.omega'], params.get('leader.harmonic', 4.0))

@@ -3,6 +3,10 @@ Performance indices of Section 4.2, eqs. (62)-(63), and the other run metrics.
 
 Time series are sampled at the control period; the integral of (62)-(63) is taken
 as the mean over samples ``k = 0 .. K-1`` (rectangle rule over ``[0, T_f)``).
+Beside the paper's indices: the closest approach of each robot to any other
+(``min_distance_m``, :func:`min_distances`) and the share of control periods in which a
+wheel saturated (``saturated_share``, :func:`saturated`); ``team`` holds the team's
+closest approach and the share of periods in which any robot saturated.
 """
 
 import math
@@ -13,7 +17,8 @@ SETTLING_THRESHOLD = 0.1  # m, on the formation error norm ||e_i||
 
 METRIC_KEYS = ('rms_e1', 'rms_e2', 'rms_u1', 'rms_u2', 'max_abs_u_applied',
                'max_abs_u_commanded', 'settling_time_s', 'rms_velocity_estimation_error',
-               'max_w1_norm', 'max_w2_norm', 'final_alpha_m1', 'final_alpha_m2')
+               'max_w1_norm', 'max_w2_norm', 'final_alpha_m1', 'final_alpha_m2',
+               'min_distance_m', 'saturated_share')
 
 
 def rms(x, axis=0):
@@ -32,6 +37,60 @@ def settling_time(t, error_norm, threshold=SETTLING_THRESHOLD):
     return float(t[last + 1])
 
 
+def min_distances(pose):
+    """
+    Closest approach of every robot to any other one over the run.
+
+    Parameters
+    ----------
+    pose : ndarray, shape (K, N, 3)
+        Poses ``(x, y, phi)`` of the axle midpoints; non-finite samples are skipped.
+
+    Returns
+    -------
+    ndarray, shape (N,)
+        m, ``min_k min_{j != i} ||(x, y)_i - (x, y)_j||``; NaN for a lone robot.
+
+    """
+    xy = np.asarray(pose, dtype=float)[..., :2]
+    n = xy.shape[1]
+    if n < 2:
+        return np.full(n, np.nan)
+    gap = np.linalg.norm(xy[:, :, None, :] - xy[:, None, :, :], axis=-1)   # (K, N, N)
+    gap[:, np.arange(n), np.arange(n)] = np.inf
+    gap[~np.isfinite(gap)] = np.inf
+    out = gap.min(axis=(0, 2))
+    return np.where(np.isfinite(out), out, np.nan)
+
+
+def saturated(u_applied, u_commanded):
+    """
+    Periods in which a wheel's applied voltage differs from the commanded one.
+
+    Parameters
+    ----------
+    u_applied, u_commanded : ndarray, shape (K, N, 2)
+        V.  Samples with a non-finite command are unknown (NaN in the result).
+
+    Returns
+    -------
+    ndarray, shape (K, N)
+        1.0 where either wheel was saturated (``|u* - u| > 1e-9 (1 + |u|)``), 0.0 where
+        not, NaN where unknown.
+
+    """
+    known = np.all(np.isfinite(u_commanded), axis=-1) & np.all(np.isfinite(u_applied), axis=-1)
+    with np.errstate(invalid='ignore'):
+        clipped = np.any(np.abs(u_commanded - u_applied) > 1e-9 * (1.0 + np.abs(u_applied)),
+                         axis=-1)
+    return np.where(known, clipped.astype(float), np.nan)
+
+
+def _share(flags):
+    known = flags[np.isfinite(flags)]
+    return float(np.mean(known)) if known.size else None
+
+
 def _clean(x):
     if x is None:
         return None
@@ -46,6 +105,8 @@ def compute_metrics(series, names):
     u = series['u']                    # (K, N, 2) applied
     u_cmd = series['u_commanded']
     vel_err = series['z_dot_hat'] - series['z_dot']
+    distance = min_distances(series['pose']) if 'pose' in series else np.full(len(names), np.nan)
+    sat = saturated(u, u_cmd)
     followers = []
     for i, name in enumerate(names):
         m = {
@@ -62,12 +123,18 @@ def compute_metrics(series, names):
             'max_w2_norm': np.max(series['w_norm'][:, i, 1]),
             'final_alpha_m1': series['alpha_m'][-1, i, 0],
             'final_alpha_m2': series['alpha_m'][-1, i, 1],
+            'min_distance_m': distance[i],
+            'saturated_share': _share(sat[:, i]),
         }
         followers.append({k: (v if k == 'name' else _clean(v)) for k, v in m.items()})
     mean = {}
     for key in METRIC_KEYS:
         values = [f[key] for f in followers]
         mean[key] = None if any(v is None for v in values) else float(np.mean(values))
-    return {'followers': followers, 'mean': mean,
+    team_sat = np.where(np.all(np.isfinite(sat), axis=1), np.any(sat > 0.0, axis=1), np.nan)
+    team = {'min_distance_m': _clean(np.nanmin(distance)) if np.any(np.isfinite(distance))
+            else None,
+            'saturated_share': _share(team_sat)}   # a period with any robot saturated
+    return {'followers': followers, 'mean': mean, 'team': team,
             'duration_s': float(t[-1] - t[0] + (t[1] - t[0] if len(t) > 1 else 0.0)),
             'samples': int(len(t))}

@@ -41,6 +41,14 @@ LEADER_KEYS = {
         'leader.u_ad': (DA, None, 'V, constant (right, left) voltages of the open-loop WMR'),
         'leader.initial_pose': (DA, [0.0, 0.0, 0.0], 'initial leader pose (x m, y m, phi rad)'),
     },
+    'excitation_wmr': {   # core.leader.ExcitationWMRLeader: chirps on u_ad, for identification
+        'leader.u_ad': (DA, None, 'V, mean (right, left) voltages of the open-loop WMR'),
+        'leader.initial_pose': (DA, [0.0, 0.0, 0.0], 'initial leader pose (x m, y m, phi rad)'),
+        'leader.excitation_amplitude': (DA, None, 'V, chirp amplitudes (common, differential)'),
+        'leader.excitation_band': (DA, None, 'Hz, chirp band (f_0, f_1)'),
+        'leader.excitation_period': (D, None, 's, duration of one sweep (repeats)'),
+        'leader.excitation_hold': (D, 0.02, 's, zero-order hold of the leader voltage'),
+    },
     'epitrochoid': {
         'leader.center': (DA, None, 'm, centre (x_g, y_g) of eq. (59)'),
         'leader.radii': (DA, None, 'm, radii (R_0, R_1) of eq. (59)'),
