@@ -29,7 +29,8 @@ import tempfile
 import numpy as np
 import yaml
 
-from .bag import CONFIG, read_messages, read_series
+from . import contract
+from .bag import read_messages, read_series
 from .core import identification as ident
 from .core.checks import evaluate, parse_thresholds
 from .core.config import load_parameter_files, node_parameters, WILDCARD
@@ -45,10 +46,10 @@ SOURCES = ('pose', 'ground_truth')
 def bag_parameters(bag, info):
     """Return the run's merged parameter files, from the copies stored in the bag."""
     files = list(info.get('files', []))
-    msgs = read_messages(bag, [CONFIG])
+    msgs = read_messages(bag, [contract.CONFIG.name])
     texts = {}
-    if msgs.get(CONFIG):
-        texts = json.loads(msgs[CONFIG][0][1].data).get('files', {})
+    if msgs.get(contract.CONFIG.name):
+        texts = json.loads(msgs[contract.CONFIG.name][0][1].data).get('files', {})
     with tempfile.TemporaryDirectory() as tmp:
         paths = []
         for i, name in enumerate(files):
@@ -312,18 +313,17 @@ def cmd_parity(args):
 def run_facts(bag, series, info, metrics):
     """Facts for :func:`core.checks.evaluate` from a bag and its metrics."""
     robots = info['robots']
-    topics = [f'/{r}/{n}' for r in robots for n in ('controller_state', 'wheel_voltages',
-                                                    'ground_truth', 'pose')]
+    topics = [name for r in robots for name in contract.robot_topics(r, info['simulator'])]
     msgs = read_messages(bag, topics)
     failsafe, misses = [], []
-    source = 'ground_truth' if info['simulator'] else 'pose'
+    source = contract.pose_source(info['simulator'])
     for robot in robots:
-        states = msgs.get(f'/{robot}/controller_state', [])
+        states = msgs.get(contract.CONTROLLER_STATE.of(robot), [])
         flags = np.array([m.data[INDEX['failsafe']] for _r, m in states if len(m.data) == SIZE])
         failsafe.append(int(np.sum(np.diff(np.concatenate([[0.0], flags])) > 0.5))
                         if flags.size else None)
-        poses = [r for r, _m in msgs.get(f'/{robot}/{source}', [])]
-        volts = np.array([r for r, _m in msgs.get(f'/{robot}/wheel_voltages', [])],
+        poses = [r for r, _m in msgs.get(source.of(robot), [])]
+        volts = np.array([r for r, _m in msgs.get(contract.WHEEL_VOLTAGES.of(robot), [])],
                          dtype=np.int64)
         if not poses:
             misses.append(None)
