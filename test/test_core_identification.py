@@ -79,7 +79,7 @@ def test_identification_recovers_the_plant_from_noisy_poses(scenario_1):
 
 def test_straight_line_is_reported_unexcited(tmp_path):
     """A straight run at constant speed tells nothing about the inertia I."""
-    series, model, _truth = _record(tmp_path, '1', [STRAIGHT], 6.0)
+    series, model, _truth = _record(tmp_path, '1', [STRAIGHT], 4.0)
     segments = ident.make_segments(series['t'], series['pose_measured'][:, 0],
                                    series['u'][:, 0], 1.0)
     fit = ident.identify(segments, *model)

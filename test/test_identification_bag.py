@@ -57,7 +57,11 @@ def test_identify_recovers_the_simulated_plant(recorded, identified):
     sim = node_parameters(files, '/plant_simulator')
     assert set(sim) == {'robot.m_c', 'robot.I_c', 'robot.d', 'robot.b', 'robot.K_b',
                         'plant.friction_viscous', 'plant.friction_coulomb'}
-    assert node_parameters(files, '/follower_1/follower_controller')['robot.b'] == sim['robot.b']
+    assert '/follower_1/follower_controller' not in files   # the plant only
+    controllers = load_parameter_files([identified / 'identified_controllers.yaml'])
+    assert set(controllers) == {'/follower_1/follower_controller'}   # one robot: same fit
+    assert node_parameters(controllers, '/follower_1/follower_controller')['robot.b'] == \
+        sim['robot.b']
     base = load_parameter_files([ROOT / 'config' / 'paper.yaml',
                                  ROOT / 'config' / 'corrections.yaml'])['/**']
     truth = RobotParameters.from_params({**base, **{f'robot.{k}': v for k, v in

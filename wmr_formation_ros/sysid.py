@@ -4,10 +4,11 @@
 * ``identify BAG``: fits the identifiable parameters of (6)-(7), (57) per robot
   (:mod:`core.identification`), prints estimates with standard deviations and the
   parameters the data do not excite, and writes ``identification.json``,
-  ``identification.png`` (recorded vs simulated) and ``identified.yaml``, a ROS 2
-  parameter file: ``robot.*`` and ``plant.friction_*`` for ``/plant_simulator`` (all
-  robots pooled: the simulator has one robot model) and ``robot.*`` of each robot's own
-  fit for ``/<robot>/follower_controller`` (the controller's decoupling matrix).
+  ``identification.png`` (recorded vs simulated) and two ROS 2 parameter files
+  (:func:`write_parameter_files`): ``identified.yaml``, ``robot.*`` and
+  ``plant.friction_*`` for ``/plant_simulator`` (all robots pooled: the simulator has
+  one robot model), and ``identified_controllers.yaml``, ``robot.*`` of each robot's
+  own fit for ``/<robot>/follower_controller`` (the controller's decoupling matrix).
 * ``parity BAG [--params-file FILE]``: replays the recorded voltages through the model
   re-anchored every horizon and reports the pose divergence, with the nominal model
   and with the file's ``/plant_simulator`` model (:func:`core.identification.parity`).
@@ -127,27 +128,43 @@ def _parameter_values(fit, robot, options):
              'friction_coulomb': float(opts.friction_coulomb)})
 
 
-def write_parameter_file(path, bag, team_fit, team_model, per_robot):
-    """Write the identified ROS 2 parameter file; returns its path."""
+def write_parameter_files(directory, bag, team_fit, team_model, per_robot):
+    """
+    Write ``identified.yaml`` (the plant) and ``identified_controllers.yaml``.
+
+    ``identified.yaml``: ``robot.*`` and ``plant.friction_*`` of ``/plant_simulator``
+    (all robots pooled: the simulator has one robot model) -- a simulator that behaves
+    like the recorded robots.  ``identified_controllers.yaml``: ``robot.*`` of each
+    robot's own fit for ``/<robot>/follower_controller`` (the decoupling matrix of
+    (13)).  The leader is untouched.  Returns both paths.
+    """
+    directory = Path(directory)
     robot_values, plant_values = _parameter_values(team_fit, *team_model[:2])
-    doc = {SIMULATOR_NODE: {'ros__parameters': {'robot': robot_values,
-                                                'plant': plant_values}}}
+    plant_doc = {SIMULATOR_NODE: {'ros__parameters': {'robot': robot_values,
+                                                      'plant': plant_values}}}
+    controllers = {}
     for name, (fit, model) in per_robot.items():
         values, _plant = _parameter_values(fit, *model[:2])
-        doc[follower_node(name)] = {'ros__parameters': {'robot': values}}
+        controllers[follower_node(name)] = {'ros__parameters': {'robot': values}}
+    unexcited = {n: f.unexcited for n, (f, _m) in per_robot.items()}
     header = [
         f'# Identified by `wmr-formation identify {bag}` (core/identification.py).',
         '# Estimated: m (-> m_c = m - 2 m_w), I (-> I_c = I - 2 I_m - m_c d^2 - 2 m_w b^2),',
         '# K_b, b, d, plant.friction_viscous, plant.friction_coulomb; fixed at nominal (not',
-        '# identifiable from pose and voltage): ' + ', '.join(ident.FIXED)
-        + ' (the scale K1 = n K_tau / R_a and r).',
-        f'# Not excited by this record, held at nominal: '
-        f"{', '.join(team_fit.unexcited) or 'none'} (/plant_simulator).",
-        '# /plant_simulator: all robots pooled (one plant model); follower sections: each',
-        "# robot's own fit, for the controller's decoupling matrix. The leader is untouched.",
+        '# identifiable from pose and voltage): ' + ', '.join(ident.FIXED) + '.',
     ]
-    Path(path).write_text('\n'.join(header) + '\n' + yaml.safe_dump(doc, sort_keys=False))
-    return Path(path)
+    plant_path = directory / 'identified.yaml'
+    ctrl_path = directory / 'identified_controllers.yaml'
+    plant_path.write_text('\n'.join(header + [
+        '# The plant of all robots pooled; not excited by the record, held at nominal: '
+        + (', '.join(team_fit.unexcited) or 'none') + '.',
+        '# Use it as the simulator: --params-file / --config this file.']) + '\n'
+        + yaml.safe_dump(plant_doc, sort_keys=False))
+    ctrl_path.write_text('\n'.join(header + [
+        "# Each robot's own fit for its controller's decoupling matrix; held at nominal: "
+        + '; '.join(f"{n}: {', '.join(u) or 'none'}" for n, u in unexcited.items()) + '.'])
+        + '\n' + yaml.safe_dump(controllers, sort_keys=False))
+    return plant_path, ctrl_path
 
 
 def plot_identification(path, fits, models, title):
@@ -202,8 +219,16 @@ def cmd_identify(args):
                              unexcited_rel_std=args.unexcited_rel_std, fixed=args.fix)
         fits[name] = fit
         report['robots'][name] = fit.as_dict()
+        if args.bootstrap:
+            boot = ident.bootstrap(fit, *models[name], args.bootstrap, _sigma(view))
+            report['robots'][name]['bootstrap_std'] = {
+                n: (None if not np.isfinite(b) else float(b)) for n, b in zip(fit.names, boot)}
         print(f'{name}:')
         print(_fit_table(fit))
+        if args.bootstrap:
+            print('bootstrap std over segments (' + str(args.bootstrap) + ' resamples): '
+                  + ', '.join(f'{n} {b:.3g}' for n, b in zip(fit.names, boot)
+                              if np.isfinite(b)))
     if len(robots) > 1:
         team_model = models[robots[0]]
         team_fit = ident.identify(segments_all, *team_model,
@@ -219,13 +244,14 @@ def cmd_identify(args):
         print(f"not excited by this record: {', '.join(unexcited)} (held at nominal). "
               'Record a run that accelerates and turns, e.g. `wmr-formation run excitation '
               '--record DIR` (leader type excitation_wmr: chirps on u_ad).')
-    params = write_parameter_file(out / 'identified.yaml', args.bag, team_fit, team_model,
-                                  {n: (fits[n], models[n]) for n in robots})
+    params = write_parameter_files(out, args.bag, team_fit, team_model,
+                                   {n: (fits[n], models[n]) for n in robots})
     (out / 'identification.json').write_text(json.dumps(report, indent=2) + '\n')
     if not args.no_figures:
         print(plot_identification(out / 'identification.png', fits, models,
                                   f'identification of {args.bag}'))
-    print(f'parameter file {params}; report {out / "identification.json"}')
+    print(f'parameter files {params[0]} (plant), {params[1]} (controllers); report '
+          f'{out / "identification.json"}')
     return 0
 
 
@@ -379,6 +405,9 @@ def register(sub):
     p.add_argument('--unexcited-rel-std', type=float, default=ident.UNEXCITED_REL_STD,
                    metavar='X', help='relative std above which a parameter counts as not '
                    f'excited (default {ident.UNEXCITED_REL_STD})')
+    p.add_argument('--bootstrap', type=int, default=0, metavar='N',
+                   help='also estimate the std by N refits on segments resampled with '
+                   'replacement (default 0: Jacobian only)')
     p.add_argument('--output', metavar='DIR', help='default: BAG_identification')
     p.add_argument('--no-figures', action='store_true')
     p.set_defaults(func=cmd_identify)

@@ -585,6 +585,55 @@ def identify(segments, robot, options, voltage_limit, sigma=(0.003, 0.005),
                {'stages_nfev_njev': stages, 'first_stage_estimate': theta1.tolist()})
 
 
+def bootstrap(fit, robot, options, voltage_limit, resamples, sigma=(0.003, 0.005), seed=0,
+              max_nfev=100):
+    """
+    Estimate the standard deviations by resampling the segments with replacement.
+
+    Each resample refits the parameters :func:`identify` estimated (the others stay at
+    nominal) from its estimate and the segments' fitted initial states.
+
+    Parameters
+    ----------
+    fit : Fit
+        Result of :func:`identify`.
+    robot : RobotParameters
+        Nominal robot, as given to :func:`identify`.
+    options : PlantOptions
+        Nominal plant options, as given to :func:`identify`.
+    voltage_limit : float
+        V, saturation of the recorded voltages.
+    resamples : int
+        Number of refits.
+    sigma : (float, float)
+        Pose noise (m, rad), as given to :func:`identify`.
+    seed : int
+        Seed of the resampling.
+    max_nfev : int
+        Function evaluations per refit.
+
+    Returns
+    -------
+    ndarray, shape (7,)
+        Bootstrap standard deviation (NaN where held at nominal).
+
+    """
+    rng = np.random.default_rng(seed)
+    nominal = fit.nominal.copy()
+    nominal[fit.free] = fit.estimate[fit.free]
+    estimates = []
+    for _ in range(int(resamples)):
+        pick = rng.integers(0, len(fit.segments), len(fit.segments))
+        problem = _Problem([fit.segments[j] for j in pick], robot, options, voltage_limit,
+                           fit.free, fit.nominal, sigma)
+        x0 = np.concatenate([fit.estimate[fit.free], fit.initial_states[pick].ravel()])
+        estimates.append(problem.theta(problem.solve(x0, max_nfev).x))
+    out = np.full(7, np.nan)
+    if len(estimates) > 1:
+        out[fit.free] = np.std(np.array(estimates)[:, fit.free], axis=0, ddof=1)
+    return out
+
+
 def parity(t, pose, u, robot, options, voltage_limit, horizons, plant_t0=0.0,
            velocity=None):
     """
