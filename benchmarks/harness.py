@@ -3,21 +3,20 @@ Shared helpers of the ROS 2 benchmarks: start a team's node processes, read /pro
 
 Not part of the test suite.  Every benchmark runs its processes on a free ROS
 domain with localhost discovery (as ``wmr-formation run`` does) and stops them
-with SIGINT (then SIGKILL) by process id.
+with SIGINT (then SIGTERM, SIGKILL) by process group
+(:mod:`wmr_formation_ros.processes`, as the bringup).
 """
 
 import os
 from pathlib import Path
 import platform
 import re
-import signal
-import subprocess
-import sys
 import tempfile
 import time
 
-from wmr_formation_ros.bringup import child_env, free_domain_id
 from wmr_formation_ros.core.config import scenario_files
+from wmr_formation_ros.processes import (child_env, free_domain_id, node_command, NodeProcess,
+                                         stop_processes)
 from wmr_formation_ros.team import replicated_file
 
 CLK_TCK = os.sysconf('SC_CLK_TCK')
@@ -56,8 +55,7 @@ class Team:
         self.workdir = Path(workdir or tempfile.mkdtemp(prefix='wmr_bench_'))
         self.workdir.mkdir(parents=True, exist_ok=True)
         self.domain = free_domain_id()
-        self.env = child_env(self.domain, self.workdir / 'ros_log')
-        self.env['WMR_FORMATION_EXECUTOR'] = executor
+        self.env = child_env(self.domain, self.workdir / 'ros_log', executor=executor)
         extra = []
         if followers != 4 or scenario != 1:
             extra.append(str(replicated_file(scenario, followers,
@@ -75,14 +73,10 @@ class Team:
 
     def start(self, tag, module, args=(), ros_args=()):
         """Start ``python -m wmr_formation_ros.nodes.<module>``; output to <tag>.log."""
-        log = open(self.workdir / f'{tag}.log', 'w')
-        proc = subprocess.Popen(
-            [sys.executable, '-m', f'wmr_formation_ros.nodes.{module}', *args, '--ros-args',
-             *self.params(), *ros_args], env=self.env, stdout=log, stderr=subprocess.STDOUT,
-            start_new_session=True)
-        proc.log = log
-        self.procs[tag] = proc
-        return proc
+        process = NodeProcess(node_command(module, [*self.params(), *ros_args], args),
+                              self.env, self.workdir / f'{tag}.log', tag)
+        self.procs[tag] = process
+        return process
 
     def start_followers(self, per_process=1, lockstep=False):
         """Start the followers, ``per_process`` per process; return the tags."""
@@ -101,8 +95,7 @@ class Team:
 
     def log(self, tag):
         """Return what a process printed so far."""
-        self.procs[tag].log.flush()
-        return (self.workdir / f'{tag}.log').read_text()
+        return self.procs[tag].output()
 
     def wait_log(self, tag, text, timeout):
         """Wait until ``text`` appears in a process's output; False on timeout."""
@@ -116,18 +109,8 @@ class Team:
         return False
 
     def stop(self, timeout=10.0):
-        """SIGINT every process, SIGKILL what is left after ``timeout``."""
-        for proc in self.procs.values():
-            if proc.poll() is None:
-                os.killpg(proc.pid, signal.SIGINT)
-        deadline = time.monotonic() + timeout
-        for proc in self.procs.values():
-            try:
-                proc.wait(max(0.1, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait(5)
-            proc.log.close()
+        """SIGINT every process, SIGTERM and SIGKILL what is left after ``timeout`` each."""
+        stop_processes(list(self.procs.values()), timeout)
 
     def __enter__(self):
         return self

@@ -19,6 +19,7 @@ import sys
 import tempfile
 
 import pytest
+from wmr_formation_ros.processes import child_env
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
@@ -84,25 +85,17 @@ _isolate_process_env()
 
 def make_ros_env(log_dir, domain_id=None, base=None):
     """
-    Build an environment for a ROS 2 subprocess.
+    Build an environment for a ROS 2 subprocess (:func:`wmr_formation_ros.processes.child_env`).
 
     :param log_dir: directory used as ``ROS_LOG_DIR`` (created if needed)
     :param domain_id: ``ROS_DOMAIN_ID``; a fresh one when ``None``
     :param base: environment to start from (default ``os.environ``)
     :returns: a new ``dict``
     """
-    env = dict(os.environ if base is None else base)
     log_dir = Path(log_dir)
     log_dir.mkdir(parents=True, exist_ok=True)
-    env['ROS_DOMAIN_ID'] = str(next_domain_id() if domain_id is None else domain_id)
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    env.pop('ROS_LOCALHOST_ONLY', None)
-    env.pop('ROS_STATIC_PEERS', None)
-    env['ROS_LOG_DIR'] = str(log_dir)
-    if not env.get('AMENT_PREFIX_PATH'):
-        env['AMENT_PREFIX_PATH'] = sys.prefix
-    env['PYTHONUNBUFFERED'] = '1'
-    return env
+    return child_env(next_domain_id() if domain_id is None else domain_id, log_dir, base,
+                     keep_log_dir=False)
 
 
 @pytest.fixture

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from ros_test_utils import params_files, start_node, stop_nodes
 from wmr_formation_ros.core.simulation import Scenario, simulate
-from wmr_formation_ros.ros.record import load_series
+from wmr_formation_ros.ros.record import read_record
 import yaml
 
 DURATION = 2.0
@@ -35,7 +35,7 @@ def test_follower_team_lockstep_matches_offline(ros_env, tmp_path):
     assert codes[0] == 0, log
     scenario = Scenario.load(1, overrides={'robots': ROBOTS})
     offline = simulate(scenario, 'proposed', duration=DURATION)
-    series = load_series(record, *scenario.formation())
+    series = read_record(record, *scenario.formation())
     assert series['t'].shape == offline.series['t'].shape == (100,)
     np.testing.assert_allclose(series['pose'], offline.series['pose'], atol=1e-6)
     np.testing.assert_allclose(series['u'], offline.series['u'], atol=1e-6)

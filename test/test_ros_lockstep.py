@@ -5,7 +5,7 @@ import pytest
 from ros_test_utils import params_files, start_node, stop_nodes
 
 from wmr_formation_ros.core.simulation import Scenario, simulate
-from wmr_formation_ros.ros.record import load_series, record_metrics
+from wmr_formation_ros.ros.record import read_record, record_metrics
 
 DURATION = 20.0
 
@@ -32,7 +32,7 @@ def test_lockstep_scenario_1_matches_offline(ros_env, tmp_path):
     assert 'no voltages from' not in log, log   # no step fell back to a timeout
     offline = simulate(scenario, 'proposed', duration=DURATION)
     rho, theta = scenario.formation()
-    series = load_series(record, rho, theta)
+    series = read_record(record, rho, theta)
     assert series['t'].shape == offline.series['t'].shape == (1000,)
     np.testing.assert_allclose(series['pose'], offline.series['pose'], atol=1e-6)
     np.testing.assert_allclose(series['u'], offline.series['u'], atol=1e-6)

@@ -8,7 +8,7 @@ from ros_test_utils import params_files, ProbeNode, start_node, stop_nodes
 from std_srvs.srv import Trigger
 
 from wmr_formation_ros.core.simulation import Scenario
-from wmr_formation_ros.ros.record import load_series
+from wmr_formation_ros.ros.record import read_record
 
 SIM_DURATION = 18.0   # s of wall time; the leader starts ~1-3 s after the simulator
 LAST = 3.0            # s at the end over which the formation error is checked
@@ -95,7 +95,7 @@ def test_realtime_scenario_1_converges(team):
     sim = team['sim']
     assert sim.wait(SIM_DURATION + 30) == 0, (team['tmp'] / 'plant_simulator.log').read_text()
     rho, theta = team['scenario'].formation()
-    series = load_series(team['record'], rho, theta)
+    series = read_record(team['record'], rho, theta)
     t = series['t']
     assert t[-1] > SIM_DURATION - 1.0
     assert len(t) > 0.8 * 50 * SIM_DURATION   # the 50 Hz loop kept up

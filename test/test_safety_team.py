@@ -43,7 +43,7 @@ from wmr_formation_ros.core.formation import output
 from wmr_formation_ros.core.simulation import Scenario
 from wmr_formation_ros.diagnostics import INDEX
 from wmr_formation_ros.ros import qos
-from wmr_formation_ros.ros.record import load_series
+from wmr_formation_ros.ros.record import read_record
 
 ROBOTS = ('follower_1', 'follower_2')
 DROP, JITTER = 0.2, 0.005
@@ -184,7 +184,7 @@ def run(tmp_path_factory):
     scenario = Scenario.load(1)
     rho = np.array([scenario.follower_params(r)['formation.rho'] for r in ROBOTS])
     theta = np.array([scenario.follower_params(r)['formation.theta'] for r in ROBOTS])
-    data['series'] = load_series(record, rho, theta)
+    data['series'] = read_record(record, rho, theta)
     data['rho'], data['theta'] = rho, theta
     return data
 

@@ -30,15 +30,13 @@ import numpy as np
 import yaml
 
 from . import contract
-from .core.formation import jacobian, output
 from .core.geometry import quaternion_to_yaw
 from .core.reference import held_references, hold_index
+from .core.series import derive, unknown
 from .core.timing import stamp_ns
-from .diagnostics import INDEX, SERIES_FIELDS, SIZE
+from .diagnostics import SIZE, state_at
 
 TEAM_KEY = 'wmr_formation_ros/team'
-SERIES_UNKNOWN = ('u_commanded', 'e_measured', 'z_dot_hat', 'v_hat', 'w_norm', 'alpha_m',
-                  'error_signal')
 
 
 def team_info(config, variant, files, robots, rho, theta, mode, simulator, duration):
@@ -188,7 +186,7 @@ def read_series(path):
     pose = np.full((steps, n, 3), np.nan)
     v = np.full((steps, n, 2), np.nan)
     u = np.full((steps, n, 2), np.nan)
-    series = {key: np.full((steps, n, 2), np.nan) for key in SERIES_UNKNOWN}
+    series = unknown(steps, n)
     measured = np.full((steps, n, 3), np.nan)
     for i, robot in enumerate(robots):
         rows = base if i == 0 else samples(robot)
@@ -212,20 +210,16 @@ def read_series(path):
                                  dtype=np.int64)
             recv_next = recv_next[hold_index(src, stamps).clip(0)]
             u[:, i] = _held([r for r, _m in volts], values, recv_next - 1, 2)
-        state = [(round(float(m.data[INDEX['t']]) * 1e9), list(m.data))
-                 for _r, m in msgs.get(f'/{robot}/controller_state', []) if len(m.data) == SIZE]
+        state = [list(m.data) for _r, m in msgs.get(contract.CONTROLLER_STATE.of(robot), [])
+                 if len(m.data) == SIZE]
         if state:
-            state.sort(key=lambda r: r[0])
-            rows_state = _held([s[0] for s in state], [s[1] for s in state], stamps, SIZE)
-            for key, fields in SERIES_FIELDS.items():
-                series[key][:, i] = rows_state[:, [INDEX[f] for f in fields]]
+            for key, values in state_at(state, stamps).items():
+                series[key][:, i] = values
     leader, leader_dot, leader_ddot = _leader(msgs.get(contract.REFERENCE.name, []), stamps)
-    z = output(pose, rho, theta)
-    series.update(
-        t=(stamps - stamps[0]) * 1e-9, stamp_ns=stamps, pose=pose, pose_measured=measured,
-        v=v, u=u, leader=leader, leader_dot=leader_dot, leader_ddot=leader_ddot, z=z,
-        e=z - leader[:, None, :2],
-        z_dot=np.einsum('knij,knj->kni', jacobian(pose, rho, theta), v))
+    series.update(t=(stamps - stamps[0]) * 1e-9, stamp_ns=stamps, pose=pose,
+                  pose_measured=measured, v=v, u=u, leader=leader, leader_dot=leader_dot,
+                  leader_ddot=leader_ddot)
+    series.update(derive(pose, v, leader, rho, theta))
     return series, info
 
 

@@ -13,26 +13,135 @@ and ``metrics`` read a rosbag2 recording or a result directory
 import argparse
 from concurrent.futures import ProcessPoolExecutor
 import json
+import math
 from pathlib import Path
+import re
 import sys
 import time
 
+from .core.config import load_parameter_files, resolve_config, scenario_files
 from .core.simulation import Scenario, simulate
 from .results import format_summary, PAPER_TABLE_II, save_run, TABLE_KEYS
 
 VARIANTS = ('paper', 'default')
+EXIT_USAGE = 2   # wrong arguments or an unusable parameter file (as argparse)
 
 
-def _overrides(args):
-    overrides = {}
-    if getattr(args, 'seed', None) is not None:
-        overrides['sensor.seed'] = int(args.seed)
-    return overrides
+class UsageError(Exception):
+    """A wrong argument or an unusable parameter file: one line, exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """Argument parser whose errors are one line (no usage block), exit status 2."""
+
+    def error(self, message):
+        self.exit(EXIT_USAGE, f'{self.prog}: error: {message}\n')
+
+
+def positive_float(text):
+    """Parse a finite number > 0 (argparse type)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'not a number: {text!r}') from None
+    if not (math.isfinite(value) and value > 0.0):
+        raise argparse.ArgumentTypeError(f'must be a positive number, not {text}')
+    return value
+
+
+def positive_int(text):
+    """Parse an integer >= 1 (argparse type)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'not an integer: {text!r}') from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f'must be at least 1, not {value}')
+    return value
+
+
+def int_list(text):
+    """Check a comma-separated list of integers >= 1 (argparse type); return it as text."""
+    values = [positive_int(part) for part in str(text).split(',') if part.strip()]
+    if not values:
+        raise argparse.ArgumentTypeError('needs at least one integer')
+    return ','.join(str(v) for v in values)
+
+
+def _file_setting(files, key):
+    """Return the last of ``files`` that sets parameter ``key`` (the one that counts)."""
+    found = None
+    for path in files:
+        try:
+            merged = load_parameter_files([path])
+        except Exception:  # noqa: B902 - reported by check_parameter_files
+            continue
+        if any(key in section for section in merged.values()):
+            found = resolve_config(path)
+    return found
+
+
+def config_error(exc, files=()):
+    """One-line message of a configuration error, naming the file that set the key."""
+    message = str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc)
+    match = re.search(r"parameter '([^']+)'", message)
+    where = _file_setting(files, match.group(1)) if match else None
+    return f'{where}: {message}' if where is not None else message
+
+
+def check_parameter_files(files, allow_unknown=False):
+    """Refuse unreadable files, unknown keys and values of the wrong type (UsageError)."""
+    from .ros.known import check_files
+    try:
+        warnings = check_files(files, allow_unknown)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    for warning in warnings:
+        print(f'warning: {warning}', file=sys.stderr)
+
+
+def scenario_parameter_files(scenario, variant, extra, allow_unknown=False):
+    """Resolve and check the parameter files of a configuration; return them."""
+    try:
+        files = scenario_files(scenario, variant, extra)
+    except (FileNotFoundError, ValueError) as exc:
+        raise UsageError(str(exc)) from None
+    check_parameter_files(files, allow_unknown)
+    return files
 
 
 def run_one(scenario, controller, variant, output, duration=None, seed=None, config=(),
             figures=True, progress=False):
-    """Simulate and write one result directory; returns its metrics."""
+    """
+    Simulate one scenario offline and write its result directory.
+
+    Parameters
+    ----------
+    scenario : str or int
+        ``1``, ``2``, ``3``, a scenario name or a scenario parameter file.
+    controller : str
+        ``proposed`` or ``comparison``.
+    variant : str
+        ``paper`` or ``default``.
+    output : path
+        Result directory (``metrics.json``, ``series.npz``, ``fig5.png``).
+    duration : float, optional
+        Simulated seconds (default the scenario's ``T_f``).
+    seed : int, optional
+        Sensor noise seed (``sensor.seed``).
+    config : sequence of path
+        Parameter files applied after the scenario's.
+    figures : bool
+        Write ``fig5.png``.
+    progress : bool
+        Show a progress bar.
+
+    Returns
+    -------
+    dict
+        The run's metrics (:func:`wmr_formation_ros.core.metrics.compute_metrics`).
+
+    """
     overrides = {'sensor.seed': int(seed)} if seed is not None else None
     sc = Scenario.load(scenario, variant, extra=config, overrides=overrides)
     bar = None
@@ -55,10 +164,30 @@ def run_one(scenario, controller, variant, output, duration=None, seed=None, con
     return result.metrics
 
 
+def _check_scenario(scenario, controller=None):
+    """Build what a run builds first, so that a bad value is refused before it starts."""
+    from .core.controllers import build_controller
+    from .core.leader import build_leader
+    from .core.simulation import World
+    rho, theta = scenario.formation()
+    for i, robot in enumerate(scenario.robots):
+        build_controller(scenario.follower_params(robot), rho[i:i + 1], theta[i:i + 1],
+                         controller)
+    build_leader(scenario.leader_params())
+    World(scenario.simulator_params(), scenario.initial_poses())
+
+
 def cmd_simulate(args):
     """``wmr-formation simulate``."""
+    files = scenario_parameter_files(args.scenario, args.variant, args.params_file,
+                                     args.allow_unknown_keys)
+    try:
+        scenario = Scenario(files, None if args.seed is None else {'sensor.seed': args.seed})
+        _check_scenario(scenario, args.controller)
+    except (ValueError, KeyError, TypeError) as exc:
+        raise UsageError(config_error(exc, files)) from None
     metrics = run_one(args.scenario, args.controller, args.variant, args.output, args.duration,
-                      args.seed, args.config, figures=not args.no_figures, progress=True)
+                      args.seed, args.params_file, figures=not args.no_figures, progress=True)
     print(format_summary(metrics, f'scenario {args.scenario}, {args.controller} controller, '
                                   f'{args.variant} configuration'))
     print(f'results in {args.output}')
@@ -130,20 +259,30 @@ def cmd_bench(args):
 
 def cmd_run(args):
     """``wmr-formation run``."""
-    from .bringup import run
-    lockstep = not args.no_simulator if args.lockstep is None else args.lockstep
-    return run(args.config, args.variant, args.duration, lockstep=lockstep,
-               simulator=not args.no_simulator, record=args.record, output_dir=args.output,
-               domain_id=args.domain_id, extra=args.params_file, visualize=args.visualize,
-               progress=not args.no_progress, followers=args.followers,
-               followers_per_process=args.followers_per_process, executor=args.executor)
+    from .bringup import run, RunOptions
+    files = scenario_parameter_files(args.config, args.variant, args.params_file,
+                                     args.allow_unknown_keys)
+    try:
+        options = RunOptions(
+            args.config, args.variant, args.duration, lockstep=args.lockstep,
+            simulator=not args.no_simulator, record=args.record, output_dir=args.output,
+            domain_id=args.domain_id, extra=tuple(args.params_file), visualize=args.visualize,
+            progress=not args.no_progress, followers=args.followers,
+            followers_per_process=args.followers_per_process, executor=args.executor)
+        _check_scenario(Scenario(files))
+    except (ValueError, KeyError, TypeError) as exc:
+        raise UsageError(config_error(exc, files)) from None
+    return run(options)
 
 
 def cmd_plot(args):
     """``wmr-formation plot``."""
     from .bag import load_any
     from .plotting import plot_overview, plot_run
-    series, robots, title = load_any(args.source)
+    try:
+        series, robots, title = load_any(args.source)
+    except (FileNotFoundError, ValueError, KeyError) as exc:
+        raise UsageError(str(exc.args[0] if isinstance(exc, KeyError) else exc)) from None
     src = Path(args.source)
     if args.output:
         out = Path(args.output)
@@ -162,7 +301,12 @@ def cmd_metrics(args):
     """``wmr-formation metrics``."""
     from .bag import read_series
     from .core.metrics import compute_metrics
-    series, info = read_series(args.bag)
+    if not (Path(args.bag) / 'metadata.yaml').exists():
+        raise UsageError(f'{args.bag}: not a rosbag2 directory (no metadata.yaml)')
+    try:
+        series, info = read_series(args.bag)
+    except (ValueError, KeyError) as exc:
+        raise UsageError(str(exc.args[0] if isinstance(exc, KeyError) else exc)) from None
     metrics = compute_metrics(series, info['robots'])
     if args.check:   # verdicts only (the metrics still go to --output)
         from .sysid import check_bag
@@ -183,18 +327,36 @@ def cmd_metrics(args):
     return 0
 
 
+class _DeprecatedAlias(argparse.Action):
+    """``--config FILE``: the old name of ``--params-file`` (warns once per use)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(f'warning: {option_string} is deprecated; use --params-file', file=sys.stderr)
+        getattr(namespace, self.dest).append(values)
+
+
+def _params_file_arguments(p, deprecated_alias=None):
+    """``--params-file FILE`` (repeatable) and ``--allow-unknown-keys`` of a sub-command."""
+    p.add_argument('--params-file', action='append', default=[], metavar='FILE',
+                   help='extra ROS 2 parameter file applied last (repeatable)')
+    if deprecated_alias:
+        p.add_argument(deprecated_alias, dest='params_file', action=_DeprecatedAlias,
+                       metavar='FILE', help='deprecated name of --params-file')
+    p.add_argument('--allow-unknown-keys', action='store_true',
+                   help='warn about parameters no node declares instead of refusing the file')
+
+
 def build_parser():
     """Argument parser of ``wmr-formation``."""
-    parser = argparse.ArgumentParser(prog='wmr-formation', description=__doc__.split('\n')[1])
-    sub = parser.add_subparsers(dest='command', required=True)
+    parser = _Parser(prog='wmr-formation', description=__doc__.split('\n')[1])
+    sub = parser.add_subparsers(dest='command', required=True, parser_class=_Parser)
     p = sub.add_parser('simulate', help='run one scenario offline')
     p.add_argument('--scenario', default='1', help='1, 2, 3 or a scenario parameter file')
     p.add_argument('--controller', choices=('proposed', 'comparison'), default='proposed')
     p.add_argument('--variant', choices=VARIANTS, default='default',
                    help="'paper': printed values only; 'default': with config/corrections.yaml")
-    p.add_argument('--config', action='append', default=[], metavar='FILE',
-                   help='extra ROS 2 parameter file applied last (repeatable)')
-    p.add_argument('--duration', type=float,
+    _params_file_arguments(p, deprecated_alias='--config')
+    p.add_argument('--duration', type=positive_float,
                    help='simulated seconds (default: T_f of the scenario)')
     p.add_argument('--seed', type=int, help='sensor noise seed')
     p.add_argument('--no-figures', action='store_true')
@@ -202,22 +364,22 @@ def build_parser():
     p.set_defaults(func=cmd_simulate)
     p = sub.add_parser('reproduce', help='Table II: 3 scenarios x 2 controllers x 2 variants')
     p.add_argument('--output', required=True)
-    p.add_argument('--jobs', type=int, default=2)
+    p.add_argument('--jobs', type=positive_int, default=2)
     p.add_argument('--no-figures', action='store_true')
     p.set_defaults(func=cmd_reproduce)
     p = sub.add_parser('bench', help='measure simulator speed (writes nothing unless --json)')
-    p.add_argument('--repeat', type=int, default=5)
-    p.add_argument('--sizes', default='10,100,1000,10000')
-    p.add_argument('--sim-seconds', type=float, default=2.0,
+    p.add_argument('--repeat', type=positive_int, default=5)
+    p.add_argument('--sizes', type=int_list, default='10,100,1000,10000',
+                   help='comma-separated team sizes')
+    p.add_argument('--sim-seconds', type=positive_float, default=2.0,
                    help='simulated seconds per scaling run')
     p.add_argument('--json', help='also write the figures to this JSON file')
     p.set_defaults(func=cmd_bench)
     p = sub.add_parser('run', help='run the team over ROS 2 (separate node processes)')
     p.add_argument('config', help='1, 2, 3, a scenario name or a scenario parameter file')
     p.add_argument('--variant', choices=VARIANTS, default='default')
-    p.add_argument('--params-file', action='append', default=[], metavar='FILE',
-                   help='extra ROS 2 parameter file applied last (repeatable)')
-    p.add_argument('--duration', type=float,
+    _params_file_arguments(p)
+    p.add_argument('--duration', type=positive_float,
                    help='s (simulated; wall clock without simulator); default T_f')
     mode = p.add_mutually_exclusive_group()
     mode.add_argument('--lockstep', dest='lockstep', action='store_true', default=None,
@@ -232,9 +394,9 @@ def build_parser():
     p.add_argument('--visualize', action='store_true',
                    help='also start formation_visualizer (/formation/markers)')
     p.add_argument('--no-progress', action='store_true')
-    p.add_argument('--followers', type=int, metavar='N',
+    p.add_argument('--followers', type=positive_int, metavar='N',
                    help="grow the team to N followers (copies of the scenario's, 2 m apart)")
-    p.add_argument('--followers-per-process', type=int, default=1, metavar='K',
+    p.add_argument('--followers-per-process', type=positive_int, default=1, metavar='K',
                    help='host K follower nodes per follower_team process (default 1: '
                    'one follower_controller process each)')
     p.add_argument('--executor', choices=('events', 'single'),
@@ -258,9 +420,14 @@ def build_parser():
 
 
 def main(argv=None):
-    """Entry point of ``wmr-formation``."""
-    args = build_parser().parse_args(argv)
-    return args.func(args)
+    """Entry point of ``wmr-formation``: exit status 2 and one line for bad input."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except UsageError as exc:
+        print(f'wmr-formation {args.command}: error: {exc}', file=sys.stderr)
+        return EXIT_USAGE
 
 
 if __name__ == '__main__':

@@ -110,6 +110,39 @@ def failsafe_state(t):
     return row
 
 
+def state_at(rows, stamps_ns, tolerance_ns=1000):
+    """
+    Return the controller's signals of one robot at each step, from its state rows.
+
+    Parameters
+    ----------
+    rows : array_like, shape (M, SIZE)
+        Controller-state arrays (any order); field ``t`` is the answered pose stamp, s.
+    stamps_ns : array_like of int, shape (K,)
+        Stamps of the steps, ns.
+    tolerance_ns : int
+        A row within this of a step belongs to it (``t`` is a float in seconds).
+
+    Returns
+    -------
+    dict
+        ``{series key: (K, 2)}`` for the keys of :data:`SERIES_FIELDS`: the newest
+        row not after each step; NaN before the first row.
+
+    """
+    from .core.reference import hold_index
+    rows = np.asarray(rows, dtype=float).reshape(-1, SIZE)
+    stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
+    order = np.argsort(rows[:, INDEX['t']], kind='stable')
+    rows = rows[order]
+    row_ns = np.round(rows[:, INDEX['t']] * 1e9).astype(np.int64)
+    idx = hold_index(row_ns, stamps_ns + tolerance_ns)
+    held = np.full((len(stamps_ns), SIZE), np.nan)
+    ok = idx >= 0
+    held[ok] = rows[idx[ok]]
+    return {key: held[:, [INDEX[f] for f in fields]] for key, fields in SERIES_FIELDS.items()}
+
+
 def unpack_state(data):
     """Return the controller-state array as ``{field: value}``; ValueError if malformed."""
     data = np.asarray(data, dtype=float)

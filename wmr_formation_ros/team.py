@@ -23,12 +23,12 @@ scenario ``1``/``2``/``3``, a scenario name or a scenario parameter file, in the
 
 from dataclasses import dataclass, field
 import json
-import sys
 
+from . import contract
 from .core.config import scenario_files
 from .core.simulation import Scenario
+from .processes import node_command, PACKAGE
 
-PACKAGE = 'wmr_formation_ros'
 VISUALIZER = 'formation_visualizer'
 TEAM = 'follower_team'
 
@@ -67,8 +67,7 @@ class ProcessSpec:
 
     def command(self, python=None):
         """Command line that runs this node as a module of the installed package."""
-        return [python or sys.executable, '-m', f'{PACKAGE}.nodes.{self.executable}',
-                *self.arguments, '--ros-args', *self.ros_args()]
+        return node_command(self.executable, self.ros_args(), self.arguments, python)
 
 
 def format_value(value):
@@ -160,11 +159,41 @@ def team_specs(config, variant='default', simulator=True, lockstep=False, durati
     """
     Return the ordered :class:`ProcessSpec` list of a team.
 
-    ``duration`` (s) ends a simulated run (default: the scenario's ``T_f``);
-    ``record_path`` is the simulator's ``.npz`` record; ``wait_for_start`` makes a
-    lockstep simulator wait for a ``~/start`` call (the bringup calls it once its
-    recorder matched every publisher).  Raises ``ValueError`` for lockstep without
-    the simulator (only the simulator can drive ``/clock``).
+    Parameters
+    ----------
+    config : str or int
+        ``1``, ``2``, ``3``, a scenario name or a scenario parameter file.
+    variant : str
+        ``paper`` or ``default``.
+    simulator : bool
+        Start the plant simulator (else hardware: leader and followers only).
+    lockstep : bool
+        The simulator steps the team through ``/clock`` (needs ``simulator``).
+    duration : float, optional
+        s after which a simulated run ends; default the scenario's ``T_f``.
+    record_path : path, optional
+        The simulator's ``.npz`` record.
+    extra : sequence of path
+        Parameter files applied after the scenario's.
+    visualizer : bool
+        Also start ``formation_visualizer``.
+    wait_for_start : bool
+        A lockstep simulator waits for a ``~/start`` call (the bringup calls it once
+        its recorder matched every publisher).
+    followers_per_process : int
+        Followers per ``follower_team`` process (1: one ``follower_controller`` each).
+
+    Returns
+    -------
+    list of ProcessSpec
+        Simulator first, then the leader, the followers, the visualizer.
+
+    Raises
+    ------
+    ValueError
+        Lockstep without the simulator (only it can drive ``/clock``), or
+        ``followers_per_process`` < 1.
+
     """
     if lockstep and not simulator:
         raise ValueError('lockstep needs the plant simulator (it publishes /clock)')
@@ -202,5 +231,5 @@ def team_specs(config, variant='default', simulator=True, lockstep=False, durati
         specs.append(ProcessSpec(VISUALIZER, VISUALIZER, '', files, (
             ('formation_rho', tuple(float(r) for r in rho)),
             ('formation_theta', tuple(float(t) for t in theta)),
-            ('source', 'ground_truth' if simulator else 'pose'))))
+            ('source', contract.pose_source(simulator).name))))
     return specs

@@ -434,7 +434,31 @@ class ComparisonController(FormationController):
 
 
 def build_controller(params, rho, theta, kind=None):
-    """Build the configured controller from dotted parameters (one node's view)."""
+    """
+    Build the configured controller for N followers from dotted parameters.
+
+    Parameters
+    ----------
+    params : mapping
+        One node's parameter view, dotted names (``controller``, ``voltage_limit`` V,
+        ``robot.*`` SI units, ``rbf.centers``/``rbf.widths``, ``observer.*`` and the
+        gains ``proposed.*`` or ``comparison.*``); each value is validated and a
+        ``ValueError``/``KeyError`` names the parameter.
+    rho : array_like, shape (N,)
+        Formation distances, m (> 0).
+    theta : array_like, shape (N,)
+        Formation angles, rad (``|theta| < pi/2``, condition checked by
+        :func:`.formation.validate_formation`).
+    kind : str, optional
+        ``proposed`` (33) or ``comparison`` (60)-(61); default ``params['controller']``.
+
+    Returns
+    -------
+    FormationController
+        :class:`ProposedController` or :class:`ComparisonController`; its
+        :meth:`~FormationController.step` takes poses (N, 3) and returns voltages (N, 2).
+
+    """
     kind = str(params['controller']) if kind is None else kind
     if kind not in CONTROLLERS:
         raise ValueError(f"parameter 'controller' must be one of {CONTROLLERS}, not {kind!r}")

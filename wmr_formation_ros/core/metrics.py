@@ -7,6 +7,12 @@ Beside the paper's indices: the closest approach of each robot to any other
 (``min_distance_m``, :func:`min_distances`) and the share of control periods in which a
 wheel saturated (``saturated_share``, :func:`saturated`); ``team`` holds the team's
 closest approach and the share of periods in which any robot saturated.
+
+The metrics cover the *valid window* (:func:`valid_window`): from the first sample
+at which the true formation error of every follower is known -- the leader
+reference has arrived -- to the end.  An offline or lockstep run is valid from
+``t = 0``; a real-time run over ROS only from the leader's first reference.  The
+window is reported in ``metrics['window']``.
 """
 
 import math
@@ -98,8 +104,63 @@ def _clean(x):
     return x if math.isfinite(x) else None
 
 
+WINDOW_RULE = ('from the first sample with a known leader reference (true formation error '
+               'finite for every follower) to the end')
+
+
+def valid_window(series):
+    """
+    Return the index of the first sample of the valid window (K if none).
+
+    Parameters
+    ----------
+    series : dict
+        A run's series (:mod:`wmr_formation_ros.core.series`); reads ``e`` (K, N, 2).
+
+    Returns
+    -------
+    int
+
+    """
+    known = np.isfinite(series['e']).all(axis=(1, 2))
+    first = np.flatnonzero(known)
+    return int(first[0]) if first.size else len(known)
+
+
 def compute_metrics(series, names):
-    """Metrics per follower and their mean from a time-series dict (see simulation)."""
+    """
+    Metrics per follower and their mean over the valid window of a run's series.
+
+    Parameters
+    ----------
+    series : dict
+        ``t`` (K,) s and (K, N, 2) ``e``, ``u``, ``u_commanded``, ``z_dot_hat``,
+        ``z_dot``, ``w_norm``, ``alpha_m`` (:mod:`wmr_formation_ros.core.series`).
+    names : list of str
+        The N follower names.
+
+    Returns
+    -------
+    dict
+        ``followers`` (one dict of :data:`METRIC_KEYS` each, None where not finite),
+        ``mean``, ``duration_s`` and ``samples`` of the whole series, ``window``
+        (``start_s``, ``end_s``, ``samples``, ``rule``) of the metrics.
+
+    """
+    t_all = series['t']
+    step = float(t_all[1] - t_all[0]) if len(t_all) > 1 else 0.0
+    k0 = valid_window(series)
+    window = {'start_s': float(t_all[k0]) if k0 < len(t_all) else None,
+              'end_s': float(t_all[-1] + step), 'samples': int(len(t_all) - k0),
+              'rule': WINDOW_RULE}
+    if k0 >= len(t_all):
+        followers = [dict(dict.fromkeys(METRIC_KEYS), name=name) for name in names]
+        return {'followers': followers, 'mean': dict.fromkeys(METRIC_KEYS),
+                'team': {'min_distance_m': None, 'saturated_share': None},
+                'duration_s': float(t_all[-1] - t_all[0] + step),
+                'samples': int(len(t_all)), 'window': window}
+    series = {k: series[k][k0:] for k in ('t', 'e', 'u', 'u_commanded', 'z_dot_hat', 'z_dot',
+                                          'w_norm', 'alpha_m', 'pose') if k in series}
     t = series['t']
     e = series['e']                    # (K, N, 2) true formation error
     u = series['u']                    # (K, N, 2) applied
@@ -136,5 +197,5 @@ def compute_metrics(series, names):
             else None,
             'saturated_share': _share(team_sat)}   # a period with any robot saturated
     return {'followers': followers, 'mean': mean, 'team': team,
-            'duration_s': float(t[-1] - t[0] + (t[1] - t[0] if len(t) > 1 else 0.0)),
-            'samples': int(len(t))}
+            'duration_s': float(t_all[-1] - t_all[0] + step),
+            'samples': int(len(t_all)), 'window': window}

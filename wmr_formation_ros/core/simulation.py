@@ -14,11 +14,11 @@ import numpy as np
 
 from .config import load_parameter_files, node_parameters, scenario_files, WILDCARD
 from .controllers import build_controller
-from .formation import jacobian, output
 from .leader import build_leader
 from .metrics import compute_metrics
 from .model import RobotParameters
 from .plant import PlantOptions, Sensor, SensorOptions, TeamPlant
+from .series import derive
 from .timing import to_ns
 
 SIMULATOR_NODE = '/plant_simulator'
@@ -156,7 +156,28 @@ def _team_controller(scenario, kind):
 
 
 def simulate(scenario, controller=None, duration=None, progress=None):
-    """Run the closed loop offline; returns a :class:`RunResult`."""
+    """
+    Run the closed loop offline at the control period.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The team: parameter files merged (:class:`Scenario`), N followers with
+        identical gains (only ``formation.*`` may differ).
+    controller : str, optional
+        ``proposed`` or ``comparison``; default the files' ``controller``.
+    duration : float, optional
+        Simulated seconds; default the scenario's ``T_f`` (``scenario_duration``).
+    progress : callable, optional
+        ``progress(steps)`` returns a ticker with ``update(1)`` and ``close()`` (tqdm).
+
+    Returns
+    -------
+    RunResult
+        ``series`` (:mod:`.series`: K samples, arrays (K, N, 2), (K, N, 3), (K, 3)),
+        ``metrics`` (:func:`.metrics.compute_metrics`), robot names and law.
+
+    """
     sim_params = scenario.simulator_params()
     ctrl = _team_controller(scenario, controller)
     leader = build_leader(scenario.leader_params())
@@ -203,10 +224,6 @@ def simulate(scenario, controller=None, duration=None, progress=None):
     if ticker is not None:
         ticker.close()
     series['t'][:] = np.arange(steps) * period_ns * 1e-9
-    z_true = output(pose, ctrl.rho, ctrl.theta)
-    series['z'][:] = z_true
-    series['e'][:] = z_true - leader_p[:, None, :2]
-    series['z_dot'][:] = np.einsum('...ij,...j->...i', jacobian(pose, ctrl.rho, ctrl.theta),
-                                   v_true)
+    series.update(derive(pose, v_true, leader_p, ctrl.rho, ctrl.theta))
     metrics = compute_metrics(series, scenario.robots)
     return RunResult(series, metrics, list(scenario.robots), ctrl.name)

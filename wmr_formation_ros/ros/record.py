@@ -6,7 +6,7 @@ start), ``stamp_ns``, true ``pose`` (K, N, 3) and body velocity ``v`` before the
 step, the published ``pose_measured`` and the applied voltages ``u`` (K, N, 2)
 held over the step; plus every leader reference it received
 (``reference_stamp_ns``, ``reference_p``/``_p_dot``/``_p_ddot``) and ``robots``.
-:func:`load_series` turns it into the series of
+:func:`read_record` turns it into the series of
 :func:`wmr_formation_ros.core.simulation.simulate` (what a record cannot know,
 such as the controllers' internal estimates, is NaN) so that
 :func:`wmr_formation_ros.core.metrics.compute_metrics` runs on it.
@@ -14,13 +14,9 @@ such as the controllers' internal estimates, is NaN) so that
 
 import numpy as np
 
-from ..core.formation import jacobian, output
-from ..core.leader import Reference
 from ..core.metrics import compute_metrics
-from ..core.timing import to_s
-
-UNKNOWN = ('u_commanded', 'e_measured', 'z_dot_hat', 'v_hat', 'w_norm', 'alpha_m',
-           'error_signal')
+from ..core.reference import held_references
+from ..core.series import derive, unknown
 
 
 class Recorder:
@@ -63,39 +59,42 @@ class Recorder:
 
 def leader_at(record, stamps_ns):
     """Leader reference at each stamp: the newest received not after it, extrapolated."""
-    ref_stamps = record['reference_stamp_ns']
-    out = np.full((3, len(stamps_ns), 3), np.nan)
-    for k, stamp in enumerate(stamps_ns):
-        i = int(np.searchsorted(ref_stamps, stamp, side='right')) - 1
-        if i < 0:
-            continue
-        ref = Reference(to_s(int(ref_stamps[i])), record['reference_p'][i],
-                        record['reference_p_dot'][i], record['reference_p_ddot'][i])
-        if int(ref_stamps[i]) != int(stamp):
-            ref = ref.extrapolate(to_s(int(stamp)))
-        out[0, k], out[1, k], out[2, k] = ref.p, ref.p_dot, ref.p_ddot
-    return out
+    return held_references(record['reference_stamp_ns'], record['reference_p'],
+                           record['reference_p_dot'], record['reference_p_ddot'], stamps_ns)
 
 
-def load_series(path, rho, theta):
-    """Series dict of a record (keys as ``simulate()``), for formation ``rho``, ``theta``."""
+def read_record(path, rho, theta):
+    """
+    Series of a record (:mod:`wmr_formation_ros.core.series`) for the formation vectors.
+
+    Parameters
+    ----------
+    path : path
+        The simulator's ``.npz`` record.
+    rho, theta : array_like, shape (N,)
+        Formation vectors of the recorded robots, m and rad.
+
+    Returns
+    -------
+    dict
+        The series; the controllers' own signals are NaN; ``robots`` holds the names.
+
+    """
     with np.load(path) as data:
         record = {k: data[k] for k in data.files}
     rho, theta = np.asarray(rho, dtype=float), np.asarray(theta, dtype=float)
     pose, v = record['pose'], record['v']
     leader, leader_dot, leader_ddot = leader_at(record, record['stamp_ns'])
-    z = output(pose, rho, theta)
-    series = {'t': record['t'], 'pose': pose, 'pose_measured': record['pose_measured'],
-              'v': v, 'u': record['u'], 'leader': leader, 'leader_dot': leader_dot,
-              'leader_ddot': leader_ddot, 'z': z, 'e': z - leader[:, None, :2],
-              'z_dot': np.einsum('knij,knj->kni', jacobian(pose, rho, theta), v)}
-    for key in UNKNOWN:
-        series[key] = np.full(record['u'].shape, np.nan)
+    series = {'t': record['t'], 'stamp_ns': record['stamp_ns'], 'pose': pose,
+              'pose_measured': record['pose_measured'], 'v': v, 'u': record['u'],
+              'leader': leader, 'leader_dot': leader_dot, 'leader_ddot': leader_ddot}
+    series.update(derive(pose, v, leader, rho, theta))
+    series.update(unknown(*record['u'].shape[:2]))
     series['robots'] = [str(r) for r in record['robots']]
     return series
 
 
 def record_metrics(path, rho, theta):
     """:func:`compute_metrics` of a record (unknown internal signals give None)."""
-    series = load_series(path, rho, theta)
+    series = read_record(path, rho, theta)
     return compute_metrics(series, series['robots'])

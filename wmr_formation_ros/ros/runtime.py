@@ -7,7 +7,8 @@ the way out (the follower sends zero voltages, the simulator writes its record),
 and turns configuration errors raised by ``rclpy.init`` (an unparsable parameter
 file) or while constructing the node (core builders
 raise ``ValueError``/``KeyError`` naming the parameter) into a one-line message
-and exit status 2.
+and exit status 2.  Each node then logs one warning listing the parameters of its
+files that no node of the package declares (:func:`.known.warn_undeclared`).
 
 The executor is rclpy's C++ ``rclpy.experimental.EventsExecutor`` (callbacks are
 dispatched without rebuilding a Python wait set per message, about an order of
@@ -27,9 +28,11 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+from .known import warn_undeclared
+from ..processes import EXECUTOR_ENV
+
 CONFIG_ERRORS = (ValueError, KeyError, ParameterException)
 EXIT_CONFIG = 2
-EXECUTOR_ENV = 'WMR_FORMATION_EXECUTOR'
 EXECUTORS = ('events', 'single')
 
 
@@ -106,6 +109,8 @@ def run(factory, args=None, name='node'):
             print(f'[{name}] invalid configuration: {error_message(exc)}', file=sys.stderr,
                   flush=True)
             return EXIT_CONFIG
+        for node in nodes:
+            warn_undeclared(node)   # a misspelt key in a file would silently do nothing
         executor = make_executor(kind=kind)
         for node in nodes:
             executor.add_node(node)

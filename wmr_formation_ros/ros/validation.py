@@ -15,8 +15,7 @@ import numpy as np
 from ..core.controllers import CONTROLLERS, ProposedGains
 from ..core.formation import validate_formation
 from ..core.geometry import quaternion_to_yaw
-
-NS_PER_S = 1_000_000_000
+from ..core.timing import NS_PER_S
 
 # Defaults of the safety parameters of the follower (seconds unless noted).
 POSE_TIMEOUT = 0.5             # like diff_drive_controller's cmd_vel_timeout
