@@ -332,8 +332,11 @@ def report(options, team, outcome, series, stream=sys.stdout):
     window = metrics['window']
     print(format_summary(metrics, f'{title}: {metrics["duration_s"]:.2f} s simulated in '
                                   f'{outcome.wall_s:.1f} s wall'), file=stream)
-    print(f"metrics over t = {window['start_s']:.2f} .. {window['end_s']:.2f} s "
-          f"({window['samples']} samples: {window['rule']})", file=stream)
+    if window['samples']:
+        print(f"metrics over t = {window['start_s']:.2f} .. {window['end_s']:.2f} s "
+              f"({window['samples']} samples: {window['rule']})", file=stream)
+    else:
+        print('no metrics: no sample with a known leader reference', file=stream)
     print(f'results in {options.output_dir}'
           + (f', bag in {options.record}' if options.record else ''), file=stream, flush=True)
     if outcome.bad or outcome.failed:
