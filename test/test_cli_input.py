@@ -117,5 +117,12 @@ def test_metrics_cover_the_valid_window_and_say_which():
     assert metrics['window']['samples'] == 70 and 'leader reference' in metrics['window']['rule']
     assert metrics['mean']['rms_e1'] == pytest.approx(1.0)
     assert metrics['samples'] == 100 and metrics['duration_s'] == pytest.approx(2.0)
+    series['u_commanded'][30:40, 1] = np.nan   # follower b answered with zeros (fail-safe)
+    series['alpha_m'][-1, 1] = np.nan
+    series['u_commanded'][50, 1] = 3.0
+    metrics = compute_metrics(series, ['a', 'b'])
+    assert metrics['window']['controller_samples'] == [70, 60]
+    b = metrics['followers'][1]
+    assert b['max_abs_u_commanded'] == 3.0 and b['final_alpha_m1'] == 1.0
     series['e'][:] = np.nan
     assert compute_metrics(series, ['a', 'b'])['mean']['rms_e1'] is None

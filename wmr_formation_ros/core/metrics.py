@@ -12,7 +12,10 @@ The metrics cover the *valid window* (:func:`valid_window`): from the first samp
 at which the true formation error of every follower is known -- the leader
 reference has arrived -- to the end.  An offline or lockstep run is valid from
 ``t = 0``; a real-time run over ROS only from the leader's first reference.  The
-window is reported in ``metrics['window']``.
+metrics of the controller's own signals (commanded voltages, velocity estimate,
+weights, ``alpha_M``) cover the samples of the window in which the law ran (not
+NaN: a follower answering with zero voltages has no estimates); their count is
+``window['controller_samples']``.  The window is reported in ``metrics['window']``.
 """
 
 import math
@@ -105,7 +108,24 @@ def _clean(x):
 
 
 WINDOW_RULE = ('from the first sample with a known leader reference (true formation error '
-               'finite for every follower) to the end')
+               'finite for every follower) to the end; controller signals where the law ran')
+
+
+def _ran(x):
+    """Return the samples of ``x`` (K, ...) in which the law ran (rows without NaN)."""
+    x = np.asarray(x, dtype=float)
+    rows = ~np.isnan(x.reshape(len(x), -1)).any(axis=1)
+    return x[rows]
+
+
+def _last(x):
+    ran = _ran(x)
+    return ran[-1] if len(ran) else np.nan
+
+
+def _max(x):
+    ran = _ran(x)
+    return np.max(ran) if ran.size else np.nan
 
 
 def valid_window(series):
@@ -168,6 +188,7 @@ def compute_metrics(series, names):
     vel_err = series['z_dot_hat'] - series['z_dot']
     distance = min_distances(series['pose']) if 'pose' in series else np.full(len(names), np.nan)
     sat = saturated(u, u_cmd)
+    window['controller_samples'] = [int(len(_ran(u_cmd[:, i]))) for i in range(len(names))]
     followers = []
     for i, name in enumerate(names):
         m = {
@@ -177,13 +198,14 @@ def compute_metrics(series, names):
             'rms_u1': rms(u[:, i, 0]),
             'rms_u2': rms(u[:, i, 1]),
             'max_abs_u_applied': np.max(np.abs(u[:, i])),
-            'max_abs_u_commanded': np.max(np.abs(u_cmd[:, i])),
+            'max_abs_u_commanded': _max(np.abs(u_cmd[:, i])),
             'settling_time_s': settling_time(t, np.linalg.norm(e[:, i], axis=1)),
-            'rms_velocity_estimation_error': rms(np.linalg.norm(vel_err[:, i], axis=1)),
-            'max_w1_norm': np.max(series['w_norm'][:, i, 0]),
-            'max_w2_norm': np.max(series['w_norm'][:, i, 1]),
-            'final_alpha_m1': series['alpha_m'][-1, i, 0],
-            'final_alpha_m2': series['alpha_m'][-1, i, 1],
+            'rms_velocity_estimation_error': rms(_ran(np.linalg.norm(vel_err[:, i], axis=1)))
+            if _ran(vel_err[:, i]).size else np.nan,
+            'max_w1_norm': _max(series['w_norm'][:, i, 0]),
+            'max_w2_norm': _max(series['w_norm'][:, i, 1]),
+            'final_alpha_m1': _last(series['alpha_m'][:, i, 0]),
+            'final_alpha_m2': _last(series['alpha_m'][:, i, 1]),
             'min_distance_m': distance[i],
             'saturated_share': _share(sat[:, i]),
         }
