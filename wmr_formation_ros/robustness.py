@@ -248,7 +248,11 @@ def register(sub):
 
 def cmd_robustness(args):
     """``wmr-formation robustness``."""
-    spec = load_distribution(args.distribution)
+    from .cli import UsageError
+    try:
+        spec = load_distribution(args.distribution)
+    except (FileNotFoundError, KeyError, ValueError, yaml.YAMLError) as exc:
+        raise UsageError(f'{args.distribution}: {exc}') from None
     if args.runs is not None:
         spec['runs'] = int(args.runs)
     if args.only_run is not None:

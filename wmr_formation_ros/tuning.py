@@ -515,10 +515,14 @@ def cmd_tune(args):
         overrides['duration'] = args.duration
     if args.plants is not None:
         overrides['plants'] = {'count': args.plants}
-    space = Space.load(args.space, overrides)
-    if args.plants is not None:
-        base = Space.load(args.space)
-        space.plant_seed, space.spread = base.plant_seed, base.spread
+    from .cli import UsageError
+    try:
+        space = Space.load(args.space, overrides)
+        if args.plants is not None:
+            base = Space.load(args.space)
+            space.plant_seed, space.spread = base.plant_seed, base.spread
+    except (FileNotFoundError, KeyError, ValueError, yaml.YAMLError) as exc:
+        raise UsageError(f'{args.space}: {exc}') from None
     best = tune(space, args.output, args.generations, args.popsize, args.seed, args.sigma,
                 args.resume, figures=not args.no_figures)
     print(f'best objective {best["objective"]:.6g}; {Path(args.output) / "tuned.yaml"}')

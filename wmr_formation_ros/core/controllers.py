@@ -566,23 +566,31 @@ def build_gains(params, kind):
 
 def build_controller(params, rho, theta, kind=None, compiled=None):
     """
-    Build the configured controller from dotted parameters (one node's view).
+    Build the configured controller for N followers from dotted parameters.
 
     Parameters
     ----------
-    params : dict
-        Dotted parameters as a node sees them (``controller``, ``proposed.*`` or
-        ``comparison.*``, ``robot.*``, ``rbf.*``, ``observer.*``, ``voltage_limit``).
-    rho, theta : array_like, (N,)
-        Formation vectors of the N followers this instance controls (m, rad).
-    kind : {'proposed', 'comparison'}, optional
-        Overrides ``params['controller']``.
+    params : mapping
+        One node's parameter view, dotted names (``controller``, ``voltage_limit`` V,
+        ``robot.*`` SI units, ``rbf.*`` (:class:`.rbf.RBFBasis`), ``observer.*`` and the
+        gains ``proposed.*`` or ``comparison.*``); each value is validated and a
+        ``ValueError``/``KeyError`` names the parameter.
+    rho : array_like, shape (N,)
+        Formation distances, m (> 0).
+    theta : array_like, shape (N,)
+        Formation angles, rad (``|theta| < pi/2``, condition checked by
+        :func:`.formation.validate_formation`).
+    kind : str, optional
+        ``proposed`` (33) or ``comparison`` (60)-(61); default ``params['controller']``.
     compiled : bool, optional
-        Force the compiled kernel (True) or the numpy reference (False).
+        Force the compiled kernel (True) or the numpy reference (False); default: the
+        kernel when numba is available.
 
     Returns
     -------
     FormationController
+        :class:`ProposedController` or :class:`ComparisonController`; its
+        :meth:`~FormationController.step` takes poses (N, 3) and returns voltages (N, 2).
 
     """
     kind = str(params['controller']) if kind is None else kind

@@ -14,10 +14,10 @@ import numpy as np
 
 from .batch import Member, run as run_batch
 from .config import load_parameter_files, node_parameters, scenario_files, WILDCARD
-from .formation import jacobian, output
 from .metrics import compute_metrics
 from .model import RobotParameters
 from .plant import PlantOptions, Sensor, SensorOptions, TeamPlant
+from .series import derive
 
 SIMULATOR_NODE = '/plant_simulator'
 LEADER_NODE = '/virtual_leader'
@@ -160,12 +160,8 @@ def simulate(scenario, controller=None, duration=None, progress=None):
     Returns
     -------
     RunResult
-        ``series`` (leading axis time, sampled at the control period; robots second):
-        ``t`` (K,), ``pose``/``pose_measured`` (K, N, 3), ``u``, ``u_commanded``,
-        ``e`` (true), ``e_measured``, ``z``, ``z_dot``, ``z_dot_hat``, ``v``, ``v_hat``,
-        ``w_norm``, ``alpha_m``, ``error_signal`` (K, N, 2) and ``leader``,
-        ``leader_dot``, ``leader_ddot`` (K, 3); ``metrics`` of
-        :func:`.metrics.compute_metrics`.
+        ``series`` (:mod:`.series`: K samples, arrays (K, N, 2), (K, N, 3), (K, 3)),
+        ``metrics`` (:func:`.metrics.compute_metrics`), robot names and law.
 
     """
     duration = scenario.duration if duration is None else float(duration)
@@ -181,9 +177,6 @@ def simulate(scenario, controller=None, duration=None, progress=None):
     series['leader_dot'] = leader[:, 3:6]
     series['leader_ddot'] = leader[:, 6:9]
     rho, theta = scenario.formation()
-    pose = series['pose']
-    series['z'] = output(pose, rho, theta)
-    series['e'] = series['z'] - series['leader'][:, None, :2]
-    series['z_dot'] = np.einsum('...ij,...j->...i', jacobian(pose, rho, theta), series['v'])
+    series.update(derive(series['pose'], series['v'], series['leader'], rho, theta))
     metrics = compute_metrics(series, scenario.robots)
     return RunResult(series, metrics, list(scenario.robots), kind)
