@@ -1,6 +1,6 @@
 # Tuned by `wmr-formation tune config/tuning_comparison.yaml` (comparison controller),
 # 16 generations x 12 candidates, seed 1;
-# objective 100.523 (initial 3537.8); report: /tmp/tune/comparison/report.md
+# objective 100.523 (initial 3537.8); report: docs/tuning/comparison_constrained/report.md
 /**:
   ros__parameters:
     comparison:

@@ -1,6 +1,6 @@
 # Tuned by `wmr-formation tune config/tuning_proposed.yaml` (proposed controller),
 # 16 generations x 12 candidates, seed 1;
-# objective 0.0387921 (initial 75.7196); report: /tmp/tune/proposed/report.md
+# objective 0.0387921 (initial 75.7196); report: docs/tuning/proposed/report.md
 /**:
   ros__parameters:
     proposed:
