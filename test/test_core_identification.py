@@ -30,7 +30,7 @@ def _record(tmp_path, scenario, extra_docs, duration):
         path = tmp_path / f'extra_{i}.yaml'
         path.write_text(yaml.safe_dump(doc))
         files.append(path)
-    sc = Scenario.load(scenario, extra=files)
+    sc = Scenario.load(scenario, 'corrected', extra=files)
     result = simulate(sc, duration=duration)
     view = sc.follower_params('follower_1')
     truth = sc.simulator_params()

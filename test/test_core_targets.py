@@ -35,7 +35,7 @@ def test_default_formation_holds_after_the_transient(default_runs, scenario):
 
 @pytest.mark.parametrize('scenario', [1, 2])
 def test_default_formation_is_tight_at_the_end(default_runs, scenario):
-    """rms ||e|| over the last 20 s <= 0.02 m in Scenarios 1 and 2."""
+    """The rms ||e|| over the last 20 s is <= 0.02 m in Scenarios 1 and 2."""
     assert np.all(default_runs[scenario]['rms_e_last'] <= 0.02)
 
 
@@ -60,6 +60,8 @@ def _rigid(pose, ref, angle, shift):
 @pytest.mark.parametrize('mode, invariant', [('body_velocity', True), ('paper', False)])
 def test_body_input_makes_the_law_invariant_to_where_the_team_is(mode, invariant):
     """
+    The body input makes the voltages independent of where the team is.
+
     With ``body_velocity`` the wheel voltages do not change when the whole scene is
     translated; with the printed input they do, once the network has learnt something.
     (Law (33) itself is not rotation-invariant: ``Tanh(e)`` saturates per world axis.)

@@ -191,8 +191,10 @@ def test_runtime_parameters(ros_env, tmp_path):
 def test_invalid_startup_parameters_stop_the_node(ros_env):
     files = params_files(1)
     cases = [
+        # gamma_1: set by paper.yaml only (measured: rcl lets a later file's value win over
+        # -p, and corrections.yaml / tuned.yaml set k_p, omega, delta ...)
         ('follower_controller', ['-r', '__ns:=/follower_1', *files,
-                                 '-p', 'proposed.k_p:=[-1.0, 10.0]'], 'proposed.k_p'),
+                                 '-p', 'proposed.gamma_1:=-1.0'], 'proposed.gamma_1'),
         ('follower_controller', ['-r', '__ns:=/follower_1', *params_files(None)],
          'formation.rho'),
         ('plant_simulator', [*files, '-p', 'mode:=warp'], "'mode'"),

@@ -68,7 +68,7 @@ def _view(**changes):
     ({'formation.theta': 1.56}, "'formation.theta'"),
     ({'formation.rho': -1.0}, "'formation.rho'"),
     ({'proposed.omega': [0.5, 0.5]}, 'condition (55)'),
-    ({'proposed.k_p': [5.0, 5.0]}, 'condition (55)'),
+    ({'proposed.k_p': [3.0, 3.0]}, 'condition (55)'),   # k_p - 1 < lambda_p (tuned 3.44)
 ])
 def test_invalid_follower_parameters_are_refused(changes, message):
     with pytest.raises(ValueError) as info:

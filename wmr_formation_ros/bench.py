@@ -3,10 +3,11 @@ Speed benchmarks of the offline simulator (``wmr-formation bench``).
 
 Reports medians over ``--repeat`` runs of: Scenario 1 at full length (4 followers,
 125.66 s simulated, 1 ms plant step); wall time per simulated second and
-robot-steps per second for growing teams, beside a plain per-robot Python loop of
-the same core equations (one N=1 controller and plant per robot) measured in the
-same run; and the cost of one controller step for one follower.  Never part of
-the test suite's pass/fail.
+robot-steps per second of the batched compiled kernel (:func:`.core.batch.run`,
+metrics accumulated in the kernel, robots in parallel) for growing teams, beside a
+plain per-robot Python loop of the same core (one N=1 controller and plant per
+robot) measured in the same run; and the cost of one controller step for one
+follower.  Never part of the test suite's pass/fail.
 """
 
 import json
@@ -16,6 +17,7 @@ import timeit
 
 import numpy as np
 
+from .core import batch
 from .core.controllers import build_controller
 from .core.leader import build_leader
 from .core.simulation import Scenario, simulate, World
@@ -80,7 +82,9 @@ def main(args):
     for n in (int(x) for x in args.sizes.split(',')):
         team = sc1.replicated(n)
         sim_s = args.sim_seconds
-        wall = _median_time(lambda: simulate(team, 'proposed', duration=sim_s), repeat)
+        member = batch.Member.from_scenario(team, 'proposed')
+        batch.run([member], 0.1)   # compile outside the timing (parallel variant)
+        wall = _median_time(lambda: batch.run([member], sim_s), repeat)
         steps = sim_s / 0.02 * n
         loop_s = min(sim_s, 20.0 / n) if n > 10 else sim_s
         loop = _median_time(lambda: per_robot_loop(team, loop_s), max(1, repeat // 2)) \
