@@ -45,6 +45,7 @@ $(STAMP): requirements.txt setup.py setup.cfg package.xml
 	touch "$(VENV)/COLCON_IGNORE"
 	"$(PYTHON)" -m pip install -r "$(ROOT)/requirements.txt"
 	"$(PYTHON)" -m pip install --use-pep517 --no-deps --no-build-isolation -e "$(ROOT)"
+	"$(PYTHON)" -m wmr_formation_ros.core.warmup   # compile the numba kernels into the cache
 	touch "$@"
 
 test: venv

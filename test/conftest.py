@@ -110,3 +110,14 @@ def ros_env(tmp_path):
 def repo_root():
     """Absolute path of the source tree."""
     return REPO_ROOT
+
+
+def pytest_sessionstart(session):
+    """
+    Compile the numba kernels into the on-disk cache before any node process starts.
+
+    Node processes started by the tests then load the compiled code instead of each
+    compiling it at once (seconds per process on this machine).
+    """
+    from wmr_formation_ros.core.warmup import warm_up
+    warm_up()
