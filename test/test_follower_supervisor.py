@@ -11,8 +11,8 @@ import pytest
 from wmr_formation_ros.core.leader import Reference
 from wmr_formation_ros.core.timing import to_s
 from wmr_formation_ros.diagnostics import Mode
-from wmr_formation_ros.ros.supervisor import (Action, FollowerSupervisor, SafetyLimits,
-                                              WATCHDOG_MAX_NS)
+from wmr_formation_ros.ros.supervisor import (Action, changes_formation, FollowerSupervisor,
+                                              needs_rebuild, SafetyLimits, WATCHDOG_MAX_NS)
 
 MS = 1_000_000
 T0 = 1_000_000 * MS            # the node clock at start-up (1000 s)
@@ -49,7 +49,7 @@ class Clock:
         self.ref(self.now - 2 * MS)
         decision = self.pose()
         if decision.action is Action.CONTROL:
-            self.sup.controlled(False)
+            self.sup.controlled(np.zeros(2), 24.0)
         return decision
 
     def warnings(self):
@@ -72,7 +72,7 @@ def test_first_pose_controls_with_zero_step_then_the_stamp_difference():
     first = c.pose()
     assert first.action is Action.CONTROL and first.dt == 0.0
     assert not first.restart_observer   # the observer starts as configured
-    c.sup.controlled(False)
+    c.sup.controlled(np.zeros(2), 24.0)
     assert c.sup.mode is Mode.RUNNING and c.sup.take_mode_change()
     second = c.step(PERIOD)
     assert second.dt == pytest.approx(0.02) and not second.restart_observer
@@ -274,9 +274,17 @@ def test_formation_path_through_an_unusable_formation_is_refused(f):
 
 def test_saturation_and_mode_changes_are_reported_once(f):
     f.sup.take_mode_change()
-    f.sup.controlled(True)
+    f.sup.controlled(np.array([1.0, -24.0]), 24.0)
     assert f.sup.mode is Mode.SATURATING and f.sup.take_mode_change()
-    f.sup.controlled(True)
+    f.sup.controlled(np.array([30.0, 0.0]), 24.0)
     assert not f.sup.take_mode_change()
     assert Mode.SATURATING.level == 1 and Mode.FAILSAFE.level == 2
     assert Mode.RUNNING.reports_values and not Mode.FAILSAFE.reports_values
+
+
+def test_which_parameter_changes_rebuild_the_controller(f):
+    plan = f.sup.plan_formation(1.2, 0.4, 3.0)
+    assert changes_formation(['formation.rho']) and not changes_formation(['proposed.k_p'])
+    assert not needs_rebuild(['formation.rho', 'formation.transition_time'], plan)
+    assert needs_rebuild(['formation.rho', 'proposed.k_p'], plan)
+    assert needs_rebuild(['formation.transition_time'], None)

@@ -44,12 +44,12 @@ from ..ros.conversions import (diagnostic_msg, msg_to_pose, msg_to_reference, ti
                                voltages_to_msg)
 from ..ros.parameters import BIG, ParameterSet, shipped_specs, Spec
 from ..ros.runtime import error_message, FormationNode, main_for
-from ..ros.supervisor import Action, FollowerSupervisor, FormationPlan, SafetyLimits
+from ..ros.supervisor import (Action, changes_formation, FollowerSupervisor, FormationPlan,
+                              needs_rebuild, SafetyLimits)
 
 NAME = 'follower_controller'
 DIAGNOSTICS_PERIOD_S = 1.0
 D, B = Parameter.Type.DOUBLE, Parameter.Type.BOOL
-FORMATION_KEYS = ('formation.rho', 'formation.theta')
 
 
 def follower_specs():
@@ -159,13 +159,12 @@ class FollowerController(FormationNode):
         view = self.params.candidate(parameters)
         try:
             plan = None
-            if any(n in FORMATION_KEYS for n in names):
+            if changes_formation(names):
                 check.check_follower_parameters(view)   # the target itself
                 plan = self.sup.plan_formation(view['formation.rho'], view['formation.theta'],
                                                view['formation.transition_time'])
             new = None
-            if plan is None or any(n not in FORMATION_KEYS + ('formation.transition_time',)
-                                   for n in names):
+            if needs_rebuild(names, plan):
                 new, warnings = build(view, self.controller.rho[0], self.controller.theta[0])
             else:
                 warnings = check.check_follower_parameters(view)
@@ -261,7 +260,7 @@ class FollowerController(FormationNode):
         row = pack_state(to_s(d.stamp_ns), out)
         self.last_values = unpack_state(row)
         self._publish_state(row)
-        self.sup.controlled(bool(np.any(np.abs(out.u_commanded[0]) >= c.voltage_limit)))
+        self.sup.controlled(out.u_commanded[0], c.voltage_limit)
 
     # -- outputs ------------------------------------------------------------
     def publish_zero(self):

@@ -45,8 +45,26 @@ from ..core.reference import ReferenceBuffer
 from ..core.timing import step_seconds, to_ns, to_s
 from ..diagnostics import Mode
 
+FORMATION_KEYS = ('formation.rho', 'formation.theta')
+SCHEDULE_KEYS = FORMATION_KEYS + ('formation.transition_time',)
 THROTTLE_S = 5.0              # a continuing burst of rejections is reported again after this
 WATCHDOG_MAX_NS = 100_000_000  # longest watchdog sleep while poses and references arrive
+
+
+def changes_formation(names):
+    """Return whether a parameter change of ``names`` changes the formation vector."""
+    return any(name in FORMATION_KEYS for name in names)
+
+
+def needs_rebuild(names, plan):
+    """
+    Return whether a parameter change of ``names`` needs a new controller.
+
+    A change of the formation vector alone (with its ``plan``, or of the transition
+    time) is applied by the schedule; anything else rebuilds the controller (its
+    state is carried over, :mod:`.controller_state`).
+    """
+    return plan is None or any(name not in SCHEDULE_KEYS for name in names)
 
 
 class Action(Enum):
@@ -270,9 +288,9 @@ class FollowerSupervisor:
         return Decision(Action.CONTROL, stamp_ns, pose, ref, dt, restart, float(q[0]),
                         float(q[1]), rates)
 
-    def controlled(self, saturating):
-        """Report the controlled step's outcome: a commanded voltage at the limit or not."""
-        if saturating:
+    def controlled(self, u_commanded, limit):
+        """Report a controlled step's commanded voltages (V); at ``limit``: saturating."""
+        if np.any(np.abs(u_commanded) >= limit):
             self._set_mode(Mode.SATURATING, 'saturating: a wheel voltage is at the limit')
         else:
             self._set_mode(Mode.RUNNING, 'running')
