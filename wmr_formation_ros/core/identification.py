@@ -78,8 +78,12 @@ DESCRIPTION = {
 }
 FIXED = ('r', 'n', 'R_a', 'K_tau', 'L_a', 'm_w', 'I_m')
 UNEXCITED_REL_STD = 0.1
-# relative finite-difference step: large enough that a Coulomb sgn(v) switching one
-# substep earlier or later (a jump) does not dominate the derivative
+# Finite-difference step (scipy: diff_step * max(1, |x|), i.e. absolute for parameters
+# below 1 -- 4 % of K_b): large enough that a Coulomb sgn(v) of (57) switching one substep
+# earlier or later (a jump) does not dominate the derivative.  Known limit: on Scenario 1
+# the fit can stop early (true parameters with a lower cost); 1e-2 or parameters
+# normalised by their nominal magnitude change which borderline parameters are flagged
+# (measured, docs in README "From a bag to a model"); an analytic sensitivity is open.
 DIFF_STEP = 1e-3
 
 
