@@ -80,7 +80,7 @@ class Team:
 
     def start_followers(self, per_process=1, lockstep=False):
         """Start the followers, ``per_process`` per process; return the tags."""
-        extra = ['-p', 'lockstep:=true'] if lockstep else []
+        extra = ['-p', 'arm_on_start:=true'] + (['-p', 'lockstep:=true'] if lockstep else [])
         tags = []
         if per_process == 1:
             for robot in self.robots:

@@ -14,14 +14,19 @@ ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / 'config'
 
 
-def params_files(scenario=1, variant='default'):
-    """``--params-file`` arguments of a shipped scenario (:func:`core.config.scenario_files`)."""
+def params_files(scenario=1, variant='default', armed=True):
+    """
+    ``--params-file`` arguments of a shipped scenario (:func:`core.config.scenario_files`).
+
+    ``armed``: followers start armed (``-p arm_on_start:=true``, as in simulation);
+    ``False`` leaves them disarmed until ``~/arm`` (issue #14).
+    """
     from wmr_formation_ros.core.config import scenario_files, variant_files
     files = scenario_files(scenario, variant) if scenario else variant_files(variant)
     args = []
     for path in files:
         args += ['--params-file', str(path)]
-    return args
+    return args + (['-p', 'arm_on_start:=true'] if armed else [])
 
 
 def start_node(exe, ros_args, env, log_dir, tag=None):

@@ -50,6 +50,8 @@ class Mode(Enum):
     RUNNING = 'running'
     SATURATING = 'saturating'  # a commanded wheel voltage is at the limit
     FAILSAFE = 'failsafe'      # zero voltages: input rejected or missing
+    DISARMED = 'disarmed'      # zero voltages: inputs good, not armed (call ~/arm)
+    FAULT = 'fault'            # zero voltages: an internal error, latched until ~/arm
 
     @property
     def level(self):
@@ -62,7 +64,8 @@ class Mode(Enum):
         return self in (Mode.RUNNING, Mode.SATURATING)
 
 
-_LEVELS = {Mode.RUNNING: OK, Mode.WAITING: OK, Mode.SATURATING: WARN, Mode.FAILSAFE: ERROR}
+_LEVELS = {Mode.RUNNING: OK, Mode.WAITING: OK, Mode.SATURATING: WARN, Mode.FAILSAFE: ERROR,
+           Mode.DISARMED: OK, Mode.FAULT: ERROR}
 STATES = tuple(m.value for m in Mode)   # values of key 'state'
 
 # series key of core.simulation.simulate -> fields of the controller state

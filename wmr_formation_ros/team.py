@@ -10,7 +10,10 @@ scenario ``1``/``2``/``3``, a scenario name or a scenario parameter file, in the
 * simulation (``simulator=True``): ``plant_simulator`` + ``virtual_leader`` + one
   ``follower_controller`` per robot (namespace ``/<robot>``);
 * hardware (``simulator=False``): leader and followers only, the robots publish
-  ``/<robot>/pose`` and consume ``/<robot>/wheel_voltages``;
+  ``/<robot>/pose`` and consume ``/<robot>/wheel_voltages``; the followers start
+  disarmed (``~/arm``, issue #14) and the leader paused (``autostart:=false``,
+  ``~/start``); with the simulator the followers are armed at start
+  (``arm_on_start:=true``);
 * lockstep (simulation only): the simulator publishes ``/clock`` and steps the
   plant once per control period after every follower answered; the leader and the
   followers run with ``lockstep:=true`` and the leader also with ``use_sim_time:=true``
@@ -202,6 +205,8 @@ def team_specs(config, variant='default', simulator=True, lockstep=False, durati
     # only the leader runs on sim time (it needs /clock); the followers work on the pose
     # stamps, so in lockstep the leader is the simulator's only /clock listener
     stepped = (('lockstep', True),) if lockstep else ()
+    # simulated robots: armed at start (the paper's transient); real ones wait for ~/arm
+    follower_params = ((('arm_on_start', True),) if simulator else ()) + stepped
     specs = []
     if simulator:
         params = [('mode', 'lockstep' if lockstep else 'realtime'),
@@ -212,20 +217,22 @@ def team_specs(config, variant='default', simulator=True, lockstep=False, durati
             params.append(('record_path', str(record_path)))
         specs.append(ProcessSpec('plant_simulator', 'plant_simulator', '', files,
                                  tuple(params)))
-    specs.append(ProcessSpec('virtual_leader', 'virtual_leader', '', files,
-                             (('use_sim_time', True),) + stepped if lockstep else ()))
+    leader_params = (('use_sim_time', True),) + stepped if lockstep else ()
+    if not simulator:
+        leader_params = (('autostart', False),)   # paused: docs/hardware.md
+    specs.append(ProcessSpec('virtual_leader', 'virtual_leader', '', files, leader_params))
     per = int(followers_per_process)
     if per < 1:
         raise ValueError(f'followers_per_process must be >= 1, not {per}')
     if per == 1:
         for robot in scenario.robots:
             specs.append(ProcessSpec('follower_controller', 'follower_controller',
-                                     f'/{robot}', files, stepped))
+                                     f'/{robot}', files, follower_params))
     else:
         robots = scenario.robots
         for j in range(0, len(robots), per):
-            specs.append(ProcessSpec(TEAM, f'{TEAM}_{j // per + 1}', '', files, stepped,
-                                     tuple(robots[j:j + per])))
+            specs.append(ProcessSpec(TEAM, f'{TEAM}_{j // per + 1}', '', files,
+                                     follower_params, tuple(robots[j:j + per])))
     if visualizer:
         rho, theta = scenario.formation()
         specs.append(ProcessSpec(VISUALIZER, VISUALIZER, '', files, (

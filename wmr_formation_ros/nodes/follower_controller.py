@@ -18,10 +18,20 @@ the lockstep rule (a pose is processed once a reference stamped at or after it
 arrived) and the smooth runtime change of ``formation.rho``/``formation.theta``
 over ``formation.transition_time``.  The control law is
 :func:`wmr_formation_ros.core.controllers.build_controller`.
+
+Arming (issue #14): unless ``arm_on_start`` (simulation), the follower starts
+disarmed and answers every pose with zero voltages until the ``std_srvs/Trigger``
+service ``~/arm`` succeeds (refused until the inputs are good); ``~/disarm`` stops it
+again.  Faults: an exception in any callback, timer, service or parameter change,
+and a non-finite command, publish zero voltages, report ERROR (state ``fault``) on
+``/diagnostics`` and disarm; the node keeps running and keeps answering with zeros
+until ``~/arm`` clears the fault (the controller then starts afresh).  An exception
+that escapes anyway ends the process after zero voltages (:func:`..ros.runtime.run`).
 """
 
 from array import array
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+import traceback
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
@@ -31,6 +41,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from .. import contract
@@ -66,27 +77,45 @@ def follower_specs():
                                 ptype=D, required=True, bounds=(-np.pi / 2, np.pi / 2)),
         'formation.transition_time': Spec(
             's, duration of the smooth (quintic) transition to a new formation vector',
-            ptype=D, default=check.TRANSITION_TIME, bounds=(0.0, BIG)),
+            ptype=D, default=check.TRANSITION_TIME, bounds=_upto('formation.transition_time')),
         'lockstep': Spec('wait for a reference at least as new as each pose (simulation)',
                          ptype=B, default=False, read_only=True),
         'pose_timeout': Spec('s without a pose after which zero voltages are sent',
-                             ptype=D, default=check.POSE_TIMEOUT, bounds=(0.0, BIG)),
+                             ptype=D, default=check.POSE_TIMEOUT, bounds=_upto('pose_timeout')),
         'reference_timeout': Spec(
             's: a leader reference older than this (or none for this long) is not used',
-            ptype=D, default=check.REFERENCE_TIMEOUT, bounds=(0.0, BIG)),
+            ptype=D, default=check.REFERENCE_TIMEOUT, bounds=_upto('reference_timeout')),
         'max_future_stamp': Spec('s a stamp may be ahead of the node clock',
-                                 ptype=D, default=check.MAX_FUTURE_STAMP, bounds=(0.0, BIG)),
+                                 ptype=D, default=check.MAX_FUTURE_STAMP,
+                                 bounds=_upto('max_future_stamp')),
+        'arm_on_start': Spec('armed at start with full authority (simulation only; on robots '
+                             'call ~/arm)', ptype=B, default=False, read_only=True),
+        'arm_ramp_time': Spec('s over which the voltage limit ramps up from 0 after ~/arm',
+                              ptype=D, default=check.ARM_RAMP_TIME,
+                              bounds=_upto('arm_ramp_time')),
+        'reference_jump': Spec('m: a leader reference that jumps farther starts a smooth '
+                               're-approach', ptype=D, default=check.REFERENCE_JUMP,
+                               bounds=_upto('reference_jump')),
+        'reapproach_speed': Spec('m/s, largest extra speed of a re-approach after arming or '
+                                 'a jump', ptype=D, default=check.REAPPROACH_SPEED,
+                                 bounds=_upto('reapproach_speed')),
         'quaternion_tolerance': Spec('allowed | |q| - 1 | of an orientation quaternion',
                                      ptype=D, default=check.QUATERNION_TOLERANCE,
                                      bounds=(0.0, 1.0)),
         'hardware_voltage_limit': Spec('V, what the motor drivers accept; voltage_limit <= it',
                                        ptype=D, default=check.HARDWARE_VOLTAGE_LIMIT,
-                                       read_only=True),
+                                       read_only=True, bounds=_upto('hardware_voltage_limit')),
         'allow_condition_55_violation': Spec(
             'run gains that violate condition (55) with a warning instead of refusing them',
             ptype=B, default=False),
     })
+    specs['voltage_limit'] = replace(specs['voltage_limit'], bounds=_upto('voltage_limit'))
     return specs
+
+
+def _upto(name):
+    """Descriptor range ``[0, upper bound]`` of a safety parameter."""
+    return (0.0, check.UPPER[name])
 
 
 def build(view, rho, theta):
@@ -118,7 +147,8 @@ class FollowerController(FormationNode):
         self._warn_55(warnings)
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.sup = FollowerSupervisor(SafetyLimits.from_view(view), rho, theta,
-                                      view['world_frame'], view['lockstep'], self._now())
+                                      view['world_frame'], view['lockstep'], self._now(),
+                                      armed=view['arm_on_start'])
         self.quaternion_tolerance = float(view['quaternion_tolerance'])
         self._pending_change = None
         self.last_values = {}
@@ -128,24 +158,75 @@ class FollowerController(FormationNode):
                                                qos.CONTROLLER_STATE)
         self.diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS.name,
                                               qos.DIAGNOSTICS)
-        self.create_subscription(MultiDOFJointTrajectory, contract.REFERENCE.name,
-                                 self._on_reference, qos.REFERENCE_SUB)
-        self.create_subscription(PoseStamped, contract.POSE.name, self._on_pose, qos.POSE)
-        self.add_on_set_parameters_callback(self._validate)
-        self.add_post_set_parameters_callback(self._apply)
+        guard = self._guarded
+        self.ref_sub = self.create_subscription(
+            MultiDOFJointTrajectory, contract.REFERENCE.name,
+            guard(self._on_reference, 'the reference callback'), qos.REFERENCE_SUB)
+        self.create_subscription(PoseStamped, contract.POSE.name,
+                                 guard(self._on_pose, 'the pose callback'), qos.POSE)
+        self.add_on_set_parameters_callback(guard(
+            self._validate, 'the parameter check',
+            lambda exc: SetParametersResult(successful=False, reason=f'internal error: {exc}')))
+        self.add_post_set_parameters_callback(guard(self._apply, 'a parameter change'))
+        for service, callback in (('~/arm', self._arm), ('~/disarm', self._disarm)):
+            self.create_service(Trigger, service, guard(callback, service))
         self.watchdog = None
         if not self.sup.lockstep:
-            self.watchdog = self.create_timer(0.5 * view['control_period'], self._watchdog)
-        self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics, clock=self.steady)
+            self.watchdog = self.create_timer(0.5 * view['control_period'],
+                                              guard(self._watchdog, 'the watchdog'))
+        self.create_timer(DIAGNOSTICS_PERIOD_S, guard(self._on_diagnostics_timer,
+                                                      'the diagnostics timer'),
+                          clock=self.steady)
         self.get_logger().info(
             f'{self.controller.name} controller, rho={rho} theta={theta}, '
-            f'lockstep={self.sup.lockstep}, pose_timeout={view["pose_timeout"]} s')
+            f'lockstep={self.sup.lockstep}, pose_timeout={view["pose_timeout"]} s, '
+            + ('armed at start' if view['arm_on_start'] else 'disarmed (call ~/arm)'))
 
     def _now(self):
         return self.get_clock().now().nanoseconds
 
     def _steady(self):
         return self.steady.now().nanoseconds
+
+    # -- faults: zero voltages on every path --------------------------------
+    def _guarded(self, callback, what, on_error=None):
+        """Wrap a callback: an exception becomes a latched fault (zeros, ERROR, disarmed)."""
+        def run(*args):
+            try:
+                return callback(*args)
+            except Exception as exc:   # noqa: B902 - every error must stop the wheels
+                self.on_fault(what, exc)
+                if on_error is not None:
+                    return on_error(exc)
+                if len(args) == 2 and isinstance(args[1], Trigger.Response):
+                    args[1].success, args[1].message = False, f'internal error: {exc}'
+                    return args[1]
+                return None
+        return run
+
+    def on_fault(self, what, exc):
+        """Publish zero voltages, latch the fault, report it (log + ERROR diagnostics)."""
+        self.publish_zero()
+        self.get_logger().error(f'{type(exc).__name__} in {what}: {exc}\n'
+                                + ''.join(traceback.format_exception(exc)).rstrip())
+        self.sup.fault(f'{type(exc).__name__} in {what}: {exc}')
+        self._flush()
+
+    def _arm(self, _request, response):
+        answer = self.sup.arm()
+        if answer.reset_controller:   # a fault may have left the controller's state broken
+            c = self.controller
+            self.controller, _ = build(self.params.view, float(c.rho[0]), float(c.theta[0]))
+        response.success, response.message = answer.success, answer.message
+        self._flush()
+        return response
+
+    def _disarm(self, _request, response):
+        answer = self.sup.disarm()
+        self.publish_zero()
+        response.success, response.message = answer.success, answer.message
+        self._flush()
+        return response
 
     def _warn_55(self, problems):
         for problem in problems:
@@ -157,6 +238,11 @@ class FollowerController(FormationNode):
         """Reject a change the validation or the core builders refuse, with the reason."""
         names = tuple(p.name for p in parameters)
         view = self.params.candidate(parameters)
+        if self.sup.armed:
+            reason = check.armed_change_error(self.params.view, {n: view[n] for n in names})
+            if reason is not None:
+                self._pending_change = None
+                return SetParametersResult(successful=False, reason=reason)
         try:
             plan = None
             if changes_formation(names):
@@ -199,6 +285,7 @@ class FollowerController(FormationNode):
 
     # -- inputs: convert, ask the supervisor, act ---------------------------
     def _on_reference(self, msg):
+        self.sup.reference_publishers(self.ref_sub.get_publisher_count(), self._steady())
         try:
             stamp, frame, ref = msg_to_reference(msg, self.quaternion_tolerance)
             error = None
@@ -240,7 +327,9 @@ class FollowerController(FormationNode):
         logger = self.get_logger()
         for level, text in self.sup.take_logs():
             # one call site per severity (rclpy caches the severity of a call site)
-            if level == 'warning':
+            if level == 'error':
+                logger.error(text)
+            elif level == 'warning':
                 logger.warning(text)
             else:
                 logger.info(text)
@@ -255,7 +344,13 @@ class FollowerController(FormationNode):
             reinitialize(c, pose)
         ref = d.reference
         out = c.step(pose, ref.z, ref.z_dot, ref.z_ddot, d.dt)
-        u = check.clamp_voltages(out.u[0], c.voltage_limit)   # defence in depth
+        if not np.all(np.isfinite(out.u_commanded[0])):
+            self.publish_zero()
+            self._publish_state(failsafe_state(to_s(d.stamp_ns)))
+            self.sup.fault(f'non-finite command {np.asarray(out.u_commanded[0]).tolist()}')
+            return
+        # defence in depth, and the voltage ramp after arming
+        u = check.clamp_voltages(out.u[0], c.voltage_limit * d.authority)
         self.pub.publish(voltages_to_msg(u))
         row = pack_state(to_s(d.stamp_ns), out)
         self.last_values = unpack_state(row)
@@ -272,11 +367,17 @@ class FollowerController(FormationNode):
         if self.state_pub.get_subscription_count():
             self.state_pub.publish(Float64MultiArray(data=array('d', row)))
 
+    def _on_diagnostics_timer(self):
+        self.sup.reference_publishers(self.ref_sub.get_publisher_count(), self._steady())
+        self._flush()
+        self._publish_diagnostics()
+
     def _publish_diagnostics(self):
         mode = self.sup.mode
         self.diag_pub.publish(diagnostic_msg(
             self._now(), status_name(self.robot), self.robot, mode.level, self.sup.message,
-            mode.value, self.last_values if mode.reports_values else {}))
+            mode.value, self.last_values if mode.reports_values else {},
+            (('armed', str(self.sup.armed).lower()), ('ready', str(self.sup.ready).lower()))))
 
     def on_exit(self):
         """Stop the robot: publish zero voltages and wait briefly for delivery."""

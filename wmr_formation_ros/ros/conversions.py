@@ -146,13 +146,14 @@ def clock_msg(ns):
 DIAGNOSTIC_FIELDS = {'u_right_commanded': 'u_r_cmd', 'u_left_commanded': 'u_l_cmd'}
 
 
-def diagnostic_msg(stamp_ns, name, robot, level, message, state, values):
+def diagnostic_msg(stamp_ns, name, robot, level, message, state, values, extra=()):
     """
     Build a one-status ``DiagnosticArray``.
 
     ``values`` is ``{field: float}`` of the controller state (or empty); ``state``
     one of :data:`wmr_formation_ros.diagnostics.STATES`; the key-values are
-    :data:`wmr_formation_ros.diagnostics.DIAGNOSTIC_KEYS`.
+    :data:`wmr_formation_ros.diagnostics.DIAGNOSTIC_KEYS`, then the ``(key, text)``
+    pairs of ``extra``.
     """
     status = DiagnosticStatus(level=bytes([int(level)]), name=name, message=message,
                               hardware_id=robot)
@@ -163,6 +164,7 @@ def diagnostic_msg(stamp_ns, name, robot, level, message, state, values):
             continue
         value = values.get(DIAGNOSTIC_FIELDS.get(key, key), float('nan'))
         pairs.append(KeyValue(key=key, value=f'{value:.6g}'))
+    pairs += [KeyValue(key=key, value=str(text)) for key, text in extra]
     status.values = pairs
     msg = DiagnosticArray(status=[status])
     msg.header.stamp = ns_to_time(stamp_ns)

@@ -3,7 +3,8 @@ Process lifecycle shared by the nodes: init, signals, spin, clean exit.
 
 Nodes derive from :class:`FormationNode`.  :func:`run` installs its own SIGINT
 and SIGTERM handling (rclpy's is disabled) so that a node can still publish on
-the way out (the follower sends zero voltages, the simulator writes its record),
+the way out (the follower sends zero voltages, the simulator writes its record) -- also when
+an exception escapes a callback (logged, exit actions, exit status 1),
 and turns configuration errors raised by ``rclpy.init`` (an unparsable parameter
 file) or while constructing the node (core builders
 raise ``ValueError``/``KeyError`` naming the parameter) into a one-line message
@@ -20,6 +21,7 @@ the events executor is not available in the installed rclpy.
 import os
 import signal
 import sys
+import traceback
 
 import rclpy
 from rclpy._rclpy_pybind11 import RCLError
@@ -33,6 +35,7 @@ from ..processes import EXECUTOR_ENV
 
 CONFIG_ERRORS = (ValueError, KeyError, ParameterException)
 EXIT_CONFIG = 2
+EXIT_FAULT = 1   # an exception escaped every callback guard
 EXECUTORS = ('events', 'single')
 
 
@@ -120,6 +123,12 @@ def run(factory, args=None, name='node'):
                 executor.spin_once(timeout_sec=0.05)
         except ExternalShutdownException:
             pass
+        except Exception as exc:   # noqa: B902 - an error no callback caught: stop safely
+            for node in nodes:
+                node.get_logger().error(f'unhandled {type(exc).__name__}: {exc}; exiting '
+                                        'after the exit actions (zero voltages)')
+                node.exit_code = max(node.exit_code, EXIT_FAULT)
+            traceback.print_exc()
         for node in nodes:
             if stop['signal'] is not None:
                 node.get_logger().info(f'signal {signal.Signals(stop["signal"]).name}, exiting')

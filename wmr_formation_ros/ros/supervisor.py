@@ -31,7 +31,20 @@ write.  The rules (docs/hardware.md, issue #5):
   rate, and sleeps until the earliest possible time-out (at most
   :data:`WATCHDOG_MAX_NS`) while data flows;
 * after a gap (a time-out, no accepted pose for ``pose_timeout``, or a stamp jump
-  larger than it) the observer restarts on the current measurement.
+  larger than it) the observer restarts on the current measurement;
+* arming (issue #14, :mod:`.arming`): a disarmed follower answers good inputs with
+  zero voltages (mode ``disarmed``) and is *ready* once its newest pose and
+  reference passed every check; :meth:`FollowerSupervisor.arm` is refused until
+  then; after arming the voltage limit ramps up and the reference re-approaches
+  from the robot's own output; the same re-approach follows a reference jump, a
+  reference stamp gap, a new reference time line and a restart after a time-out;
+* a reference that is older than the newest one is accepted as a new time line
+  (restarted leader) once no reference was accepted for ``reference_timeout``;
+* more than one publisher on ``/leader/reference``
+  (:meth:`FollowerSupervisor.reference_publishers`) is a fail-safe until one remains;
+* a fault (:meth:`FollowerSupervisor.fault`: an exception in the node, a non-finite
+  command) is latched: zero voltages, mode ``fault`` (ERROR), disarmed, until
+  :meth:`FollowerSupervisor.arm` clears it.
 """
 
 from dataclasses import dataclass
@@ -40,6 +53,7 @@ from enum import Enum
 import numpy as np
 
 from . import validation as check
+from .arming import ArmAnswer, Arming
 from ..core.formation_schedule import FormationSchedule
 from ..core.reference import ReferenceBuffer
 from ..core.timing import step_seconds, to_ns, to_s
@@ -89,6 +103,7 @@ class Decision:
     theta: float = None
     rates: np.ndarray = None         # (4,) rho_dot, theta_dot, rho_ddot, theta_ddot
     reason: str = None               # why zero voltages
+    authority: float = 1.0           # fraction of voltage_limit allowed (arming ramp)
 
 
 IGNORE = Decision(Action.IGNORE)
@@ -102,12 +117,19 @@ class SafetyLimits:
     reference_timeout_ns: int
     max_future_ns: int
     period_ns: int
+    ramp_ns: int = 0                        # voltage ramp after arming
+    reference_jump_m: float = float('inf')  # m, a larger reference jump re-approaches
+    reapproach_speed: float = float('inf')  # m/s, largest extra speed of a re-approach
 
     @classmethod
     def from_view(cls, view):
-        """Read the time-outs and ``control_period`` (s) from a parameter view."""
+        """Read the time-outs, ``control_period`` (s) and arming limits from a view."""
+        inf = float('inf')
         return cls(to_ns(view['pose_timeout']), to_ns(view['reference_timeout']),
-                   to_ns(view['max_future_stamp']), to_ns(view['control_period']))
+                   to_ns(view['max_future_stamp']), to_ns(view['control_period']),
+                   to_ns(view.get('arm_ramp_time', 0.0)),
+                   float(view.get('reference_jump', inf)),
+                   float(view.get('reapproach_speed', inf)))
 
 
 @dataclass(frozen=True)
@@ -151,10 +173,13 @@ class FollowerSupervisor:
         Wait for a reference at least as new as each pose (simulation).
     now_ns : int
         Node clock at start-up, ns (the time-outs count from it).
+    armed : bool
+        Armed at start (``arm_on_start``: full authority at once, simulation); else
+        disarmed until :meth:`arm`.
 
     """
 
-    def __init__(self, limits, rho, theta, world_frame, lockstep, now_ns):
+    def __init__(self, limits, rho, theta, world_frame, lockstep, now_ns, armed=True):
         self.limits = limits
         self.world_frame = world_frame
         self.lockstep = bool(lockstep)
@@ -173,6 +198,12 @@ class FollowerSupervisor:
         self.mode_changed = False
         self.watchdog_ns = limits.period_ns // 2
         self.logs = []
+        self.arming = Arming(armed, limits.ramp_ns)
+        self.ready = False            # newest pose and reference passed every check
+        self.faulted = None           # latched fault (reason), cleared by arm()
+        self.publisher_error = None   # more than one publisher on /leader/reference
+        if not armed:
+            self.mode, self.message = Mode.WAITING, 'waiting: no pose yet (disarmed)'
 
     # -- reporting -----------------------------------------------------------
     def take_logs(self):
@@ -191,9 +222,11 @@ class FollowerSupervisor:
 
     def _enter_failsafe(self, reason, steady_ns):
         self.failsafe = reason
+        self.ready = False
         if self.pose_log.reject(steady_ns):
             self.logs.append(('warning', f'fail-safe: {reason}; publishing zero voltages'))
-        self._set_mode(Mode.FAILSAFE, f'failsafe: {reason}')
+        if self.faulted is None:   # a latched fault stays the reported mode
+            self._set_mode(Mode.FAILSAFE, f'failsafe: {reason}')
 
     def _zero(self, stamp_ns, reason, now_ns, steady_ns):
         """Answer the pose at ``stamp_ns`` with zero voltages."""
@@ -217,7 +250,7 @@ class FollowerSupervisor:
             if self.ref_log.reject(steady_ns):
                 self.logs.append(('warning', f'reference rejected: {error}'))
             return self._flush_pending(now_ns, steady_ns)
-        stale = self.references.add(stamp_ns, ref)
+        stale = self._take_reference(stamp_ns, ref, now_ns)
         if stale is not None:
             if self.ref_log.reject(steady_ns):
                 self.logs.append(('warning', f'reference ignored: {stale}'))
@@ -251,7 +284,7 @@ class FollowerSupervisor:
             or check.timeout_error(now_ns, self.last_ref_rx, timeout, 'reference')
         if reason is not None:
             return self._zero(stamp_ns, reason, now_ns, steady_ns)
-        return self._control(stamp_ns, pose, now_ns)
+        return self._gate(stamp_ns, pose, now_ns, steady_ns)
 
     def _flush_pending(self, now_ns, steady_ns):
         """Lockstep: decide on the waiting pose once its reference is there (or invalid)."""
@@ -263,8 +296,59 @@ class FollowerSupervisor:
             return self._zero(stamp, self.reference_error, now_ns, steady_ns)
         if self.references.covers(stamp):
             self.pending = None
-            return self._control(stamp, pose, now_ns)
+            return self._gate(stamp, pose, now_ns, steady_ns)
         return IGNORE
+
+    def _take_reference(self, stamp_ns, ref, now_ns):
+        """
+        Add a checked reference to the buffer; return why it is ignored, else None.
+
+        A reference not after the newest starts a new time line once none was
+        accepted for ``reference_timeout``; a new time line, a stamp gap longer than
+        ``reference_timeout`` or a jump beyond ``reference_jump`` from the
+        extrapolated previous reference clears the buffer and starts a re-approach.
+        """
+        newest = self.references.newest_stamp
+        timeout = self.limits.reference_timeout_ns
+        jump = None
+        if newest is not None and stamp_ns <= newest:
+            if now_ns - self.last_ref_rx <= timeout:
+                return self.references.add(stamp_ns, ref)   # the reason it is ignored
+            jump = (f'new leader reference time line (stamp {to_s(stamp_ns - newest):+.3f} s '
+                    f'from the previous one after {to_s(now_ns - self.last_ref_rx):.3f} s '
+                    'without a reference)')
+        elif newest is not None and stamp_ns - newest > timeout:
+            jump = f'leader reference stamp gap of {to_s(stamp_ns - newest):.3f} s'
+        elif newest is not None:
+            moved = float(np.hypot(*(ref.z - self.references.at(stamp_ns).z)))
+            if moved > self.limits.reference_jump_m:
+                jump = f'leader reference jumped {moved:.3f} m'
+        if jump is not None:
+            self.references = ReferenceBuffer()
+            self.arming.jumped(jump)
+            self.logs.append(('warning', f'{jump}: re-approaching smoothly'))
+        return self.references.add(stamp_ns, ref)
+
+    def _gate(self, stamp_ns, pose, now_ns, steady_ns):
+        """Act on good inputs: control when armed and healthy, else hold at zero."""
+        if self.publisher_error is not None:
+            return self._zero(stamp_ns, self.publisher_error, now_ns, steady_ns)
+        self.ready = True
+        if self.faulted is None and self.arming.armed:
+            return self._control(stamp_ns, pose, now_ns)
+        # disarmed or faulted: zero voltages, the time line advances, the observer
+        # restarts when control begins again
+        if self.failsafe is not None and self.faulted is None:
+            self.logs.append(('info', f'inputs valid again after fail-safe ({self.failsafe})'))
+        self.failsafe = None
+        self.pose_log.accept()
+        self.prev_stamp = stamp_ns
+        self.last_accept_rx = self.last_zero_or_control = now_ns
+        self.needs_restart = True
+        if self.faulted is None:
+            self._set_mode(Mode.DISARMED, 'disarmed: ready, call ~/arm')
+        return Decision(Action.ZERO, stamp_ns, reason='disarmed' if self.faulted is None
+                        else self.faulted)
 
     def _control(self, stamp_ns, pose, now_ns):
         """Control the pose at ``stamp_ns``: reference, formation, time step, restart."""
@@ -276,6 +360,14 @@ class FollowerSupervisor:
         # first pose: the observer starts as configured; after a gap it restarts on the
         # measurement (no peaking, no huge time step)
         dt = step_seconds(stamp_ns, prev) if self.started and not restart else 0.0
+        if restart and self.arming.pending is None:
+            self.arming.jumped('restart after a gap')
+        ref, started = self.arming.reference(ref, stamp_ns, pose, float(q[0]), float(q[1]),
+                                             self.limits.reapproach_speed,
+                                             self.limits.period_ns)
+        if started is not None:
+            self.logs.append(('info', f're-approach ({started}) over '
+                              f'{to_s(self.arming.reapproach.duration_ns):.2f} s'))
         if self.failsafe is not None:
             self.logs.append(('info', f'resumed control after fail-safe ({self.failsafe})'
                               + ('; observer re-initialised' if dt == 0.0 else '')))
@@ -286,14 +378,80 @@ class FollowerSupervisor:
         self.failsafe = None
         self.needs_restart = False
         return Decision(Action.CONTROL, stamp_ns, pose, ref, dt, restart, float(q[0]),
-                        float(q[1]), rates)
+                        float(q[1]), rates, authority=self.arming.authority(stamp_ns))
 
     def controlled(self, u_commanded, limit):
         """Report a controlled step's commanded voltages (V); at ``limit``: saturating."""
-        if np.any(np.abs(u_commanded) >= limit):
+        if self.faulted is not None:
+            return
+        if self.arming.ramping:
+            self._set_mode(Mode.RUNNING, 'running: voltage ramp after arming')
+        elif np.any(np.abs(u_commanded) >= limit):
             self._set_mode(Mode.SATURATING, 'saturating: a wheel voltage is at the limit')
         else:
             self._set_mode(Mode.RUNNING, 'running')
+
+    # -- arming and faults ---------------------------------------------------
+    @property
+    def armed(self):
+        """Whether the follower may command voltages."""
+        return self.arming.armed and self.faulted is None
+
+    def arm(self):
+        """Arm (``~/arm``): refused with the reason unless ready; clears a fault."""
+        if self.armed:
+            return ArmAnswer(True, 'already armed')
+        if not self.ready:
+            why = self.failsafe or self.publisher_error or self.message
+            return ArmAnswer(False, f'not ready to arm: {why}')
+        cleared, self.faulted = self.faulted, None
+        self.arming.ramp_ns = self.limits.ramp_ns
+        self.arming.arm()
+        self.needs_restart = True
+        ramp = f'voltage ramp over {to_s(self.limits.ramp_ns):g} s'
+        self.logs.append(('info', f'armed ({ramp}'
+                          + (f'; fault cleared: {cleared}' if cleared else '') + ')'))
+        self._set_mode(Mode.RUNNING, f'running: armed, {ramp}')
+        return ArmAnswer(True, f'armed, {ramp}', reset_controller=cleared is not None)
+
+    def disarm(self, reason='~/disarm'):
+        """Disarm: zero voltages from the next pose on until armed again."""
+        was = self.arming.armed
+        self.arming.disarm()
+        self.needs_restart = True
+        if self.faulted is None:
+            self._set_mode(Mode.DISARMED, f'disarmed: {reason}')
+        if was:
+            self.logs.append(('warning', f'disarmed: {reason}'))
+        return ArmAnswer(True, 'disarmed' if was else 'already disarmed')
+
+    def fault(self, reason):
+        """Latch a fault: zero voltages, mode ``fault`` (ERROR), disarmed."""
+        self.faulted = reason
+        self.arming.disarm()
+        self.needs_restart = True
+        self.logs.append(('error', f'fault: {reason}; publishing zero voltages, disarmed '
+                          '(call ~/arm to clear)'))
+        self._set_mode(Mode.FAULT, f'fault: {reason}')
+
+    def reference_publishers(self, count, steady_ns):
+        """Report the number of publishers matched on ``/leader/reference``."""
+        if count > 1:
+            error = f'{count} publishers on /leader/reference (one leader expected)'
+            if error != self.publisher_error:
+                self.publisher_error = error
+                self.ready = False
+                self.logs.append(('error', f'{error}: failing safe until one remains'))
+                if self.faulted is None:
+                    self._set_mode(Mode.FAILSAFE, f'failsafe: {error}')
+                    self.failsafe = error
+            return
+        if self.publisher_error is not None:
+            self.logs.append(('info', f'one publisher on /leader/reference again '
+                              f'(was: {self.publisher_error})'))
+            self.publisher_error = None
+            self.references = ReferenceBuffer()   # may hold samples of both leaders
+            self.arming.jumped('a second leader left')
 
     # -- watchdog (real time) ----------------------------------------------
     def watchdog(self, now_ns, steady_ns):

@@ -24,6 +24,28 @@ MAX_FUTURE_STAMP = 0.25        # a stamp this far ahead of the node clock is rej
 QUATERNION_TOLERANCE = 0.01    # | ||q|| - 1 | allowed
 HARDWARE_VOLTAGE_LIMIT = 24.0  # V
 TRANSITION_TIME = 3.0          # s, duration of a runtime formation change
+ARM_RAMP_TIME = 2.0            # s, voltage ramp from 0 to voltage_limit after ~/arm
+REFERENCE_JUMP = 0.05          # m, a larger reference jump starts a re-approach
+REAPPROACH_SPEED = 0.3         # m/s, largest extra speed a re-approach asks for
+
+# Upper bounds of the safety parameters (descriptor ranges and the checks below):
+# a watchdog of hours is no watchdog, and 1e300 s overflows the nanosecond clock.
+UPPER = {
+    'pose_timeout': 2.0,              # s
+    'reference_timeout': 2.0,         # s
+    'max_future_stamp': 1.0,          # s
+    'arm_ramp_time': 30.0,            # s
+    'reference_jump': 10.0,           # m
+    'reapproach_speed': 5.0,          # m/s
+    'formation.transition_time': 60.0,  # s
+    'voltage_limit': 48.0,            # V
+    'hardware_voltage_limit': 48.0,   # V
+}
+# What a follower refuses to change while armed (disarm first); voltage_limit may
+# only be lowered while armed.
+LOCKED_WHILE_ARMED = ('pose_timeout', 'reference_timeout', 'max_future_stamp',
+                      'quaternion_tolerance', 'arm_ramp_time', 'reference_jump',
+                      'reapproach_speed')
 COMMAND_TIMEOUT = 0.2          # s, plant simulator: brake after this long without commands
 POSITION_LIMIT = 1.0e6         # m, a finite but absurd position is not a measurement
 
@@ -150,6 +172,14 @@ def check_safety_parameters(view):
                  'control_period', 'hardware_voltage_limit'):
         _positive(view, name)
     _positive(view, 'max_future_stamp', allow_zero=True)
+    for name, zero in (('arm_ramp_time', True), ('reference_jump', False),
+                       ('reapproach_speed', False)):
+        if name in view:
+            _positive(view, name, allow_zero=zero)
+    for name, upper in UPPER.items():
+        if name in view and float(view[name]) > upper:
+            raise ValueError(f'parameter {name!r} must be at most {upper:g}, '
+                             f'got {float(view[name]):g}')
     tol = _positive(view, 'quaternion_tolerance')
     if not tol < 1.0:
         raise ValueError(f"parameter 'quaternion_tolerance' must be below 1, got {tol}")
@@ -219,3 +249,21 @@ def clamp_voltages(u, limit):
     u = np.asarray(u, dtype=float)
     u = np.where(np.isfinite(u), u, 0.0)
     return np.minimum(np.maximum(u, -limit), limit)
+
+
+def armed_change_error(current, changes):
+    """
+    Reason why ``changes`` (name -> new value) are refused while armed, else None.
+
+    ``current`` is the view in force.  The time-outs, tolerances and arming limits
+    of :data:`LOCKED_WHILE_ARMED` are fixed while armed; ``voltage_limit`` may only
+    be lowered.
+    """
+    for name, value in changes.items():
+        if name in LOCKED_WHILE_ARMED and value != current.get(name):
+            return (f'parameter {name!r} cannot change while armed '
+                    '(call ~/disarm first)')
+        if name == 'voltage_limit' and float(value) > float(current[name]):
+            return (f"parameter 'voltage_limit' may only be lowered while armed "
+                    f'({float(current[name]):g} V -> {float(value):g} V; call ~/disarm first)')
+    return None

@@ -1,0 +1,252 @@
+"""
+Issue #14 over DDS: arming, ramp, locked parameters, two leaders, injected faults.
+
+A follower process starts disarmed, is armed by ``~/arm``, ramps its voltage up,
+refuses safety-parameter changes while armed, fails safe with two leaders, and
+sends zero voltages with an ERROR on every fault path (injected).
+
+No timing is asserted beyond generous time-outs (2-core machine).
+"""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+from conftest import make_ros_env, release_domain
+from diagnostic_msgs.msg import DiagnosticArray
+import numpy as np
+import pytest
+from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from ros_test_utils import connect_follower, params_files, ProbeNode, ROOT, stop_nodes
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+from wmr_formation_ros.core.leader import Reference
+from wmr_formation_ros.core.timing import to_s
+from wmr_formation_ros.diagnostics import ERROR, INDEX, status_name
+from wmr_formation_ros.ros import qos
+from wmr_formation_ros.ros.conversions import pose_to_msg, reference_to_msg
+
+ROBOT = 'follower_1'
+NODE = f'/{ROBOT}/follower_controller'
+LIMIT = 24.0
+RAMP = 1.0   # s
+
+
+def start(tmp, env, extra=(), script=None, fault_env=None):
+    """Start one follower (``script``: a test wrapper instead of the installed module)."""
+    target = [str(ROOT / 'test' / script)] if script else \
+        ['-m', 'wmr_formation_ros.nodes.follower_controller']
+    log = open(tmp / f'{script or "follower"}.log', 'w')
+    proc = subprocess.Popen([sys.executable, *target, '--ros-args', '-r', f'__ns:=/{ROBOT}',
+                             *params_files(1, armed=False), '-p', f'arm_ramp_time:={RAMP}',
+                             *extra], env=dict(env, **(fault_env or {})), stdout=log,
+                            stderr=subprocess.STDOUT, cwd=str(ROOT), start_new_session=True)
+    proc.log_path, proc.log_file = tmp / f'{script or "follower"}.log', log
+    return proc
+
+
+class Driver:
+    """Test side: reference + pose publisher, voltage / state / diagnostics collector."""
+
+    def __init__(self, probe):
+        self.probe, node = probe, probe.node
+        self.voltages, self.states, self.diagnostics = [], [], []
+        node.create_subscription(Float64MultiArray, f'/{ROBOT}/wheel_voltages',
+                                 lambda m: self.voltages.append(np.array(m.data)),
+                                 qos.VOLTAGES)
+        node.create_subscription(Float64MultiArray, f'/{ROBOT}/controller_state',
+                                 lambda m: self.states.append(np.array(m.data)), qos.VOLTAGES)
+        node.create_subscription(
+            DiagnosticArray, '/diagnostics', lambda m: self.diagnostics.extend(
+                s for s in m.status if s.name == status_name(ROBOT)), 10)
+        self.ref_pub, self.pose_pub = connect_follower(probe, ROBOT, 'controller_state')
+        self.k = 0
+        self.arm_client = node.create_client(Trigger, f'{NODE}/arm')
+        self.disarm_client = node.create_client(Trigger, f'{NODE}/disarm')
+        self.setter = node.create_client(SetParameters, f'{NODE}/set_parameters')
+
+    def steps(self, n, ref_pub=None):
+        """Send ``n`` reference + pose pairs at about 50 Hz (the leader stands still)."""
+        for _ in range(n):
+            stamp = time.time_ns()
+            ref_stamp = stamp - 2_000_000
+            ref = Reference(to_s(ref_stamp), np.array([0.2, 0.1, 0.05]), np.zeros(3),
+                            np.zeros(3))
+            (ref_pub or self.ref_pub).publish(reference_to_msg(ref, ref_stamp, 'world'))
+            self.probe.spin_for(0.005)
+            pose = np.array([-1.0 + 0.002 * self.k, 1.0, 0.01 * self.k])
+            self.pose_pub.publish(pose_to_msg(pose, stamp, 'world'))
+            self.k += 1
+            self.probe.spin_for(0.015)
+        self.probe.spin_for(0.1)
+
+    def state(self):
+        """Newest diagnostics ``{key: value}`` with ``level``/``message``."""
+        self.probe.spin_until(lambda: self.diagnostics, 10, 'diagnostics')
+        s = self.diagnostics[-1]
+        return dict({kv.key: kv.value for kv in s.values}, level=s.level[0], message=s.message)
+
+    def trigger(self, client):
+        return self.probe.call(client, Trigger.Request(), timeout=20)
+
+    def set_parameter(self, name, value):
+        v = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=float(value))
+        return self.probe.call(self.setter, SetParameters.Request(
+            parameters=[ParameterMsg(name=name, value=v)]), timeout=20).results[0]
+
+
+@pytest.fixture(scope='module')
+def disarmed(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp('arming')
+    env = make_ros_env(tmp / 'ros_log')
+    proc = start(tmp, env)
+    try:
+        with ProbeNode(env) as probe:
+            yield proc, Driver(probe)
+    finally:
+        stop_nodes([proc])
+        release_domain(env['ROS_DOMAIN_ID'])
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(120)
+def test_disarmed_until_arm_then_the_voltage_ramps_up(disarmed):
+    proc, d = disarmed
+    refused = d.trigger(d.arm_client)   # no pose or reference yet
+    assert not refused.success and 'not ready' in refused.message
+    d.steps(70)   # 1.4 s: at least one periodic diagnostics message while poses flow
+    assert len(d.voltages) >= 30 and not np.any(d.voltages)   # zeros while disarmed
+    state = d.state()
+    assert state['state'] == 'disarmed' and state['armed'] == 'false'
+    assert state['ready'] == 'true' and state['level'] == 0
+    answer = d.trigger(d.arm_client)
+    assert answer.success, answer.message
+    first = len(d.states)
+    d.steps(100)   # 2 s: the ramp (1 s) and beyond
+    rows = np.array(d.states[first:])
+    controlled = rows[rows[:, INDEX['failsafe']] == 0.0]
+    assert len(controlled) > 50
+    t = controlled[:, INDEX['t']] - controlled[0, INDEX['t']]
+    u = np.abs(controlled[:, [INDEX['u_r'], INDEX['u_l']]]).max(axis=1)
+    assert np.all(u <= LIMIT * np.minimum(t / RAMP, 1.0) + 1e-9)   # within the ramp
+    assert u[0] == 0.0 and u.max() > 0.1
+    assert proc.poll() is None
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(120)
+def test_safety_parameters_are_bounded_and_locked_while_armed(disarmed):
+    _proc, d = disarmed
+    d.steps(5)
+    assert d.trigger(d.arm_client).success
+    for name, value, reason in (
+            ('pose_timeout', 3600.0, 'pose_timeout'),        # above the descriptor bound
+            ('reference_timeout', 1e300, 'reference_timeout'),
+            ('pose_timeout', 1.0, 'cannot change while armed'),
+            ('max_future_stamp', 0.5, 'cannot change while armed'),
+            ('arm_ramp_time', 5.0, 'cannot change while armed'),
+            ('voltage_limit', 30.0, 'voltage_limit')):
+        result = d.set_parameter(name, value)
+        assert not result.successful, name
+        assert reason in result.reason, (name, result.reason)
+    assert d.set_parameter('voltage_limit', 12.0).successful   # lowering is allowed while armed
+    assert d.trigger(d.disarm_client).success
+    d.steps(10)
+    assert not np.any(d.voltages[-5:])
+    assert d.set_parameter('pose_timeout', 1.0).successful     # disarmed: allowed
+    assert not d.set_parameter('pose_timeout', 2.5).successful  # still bounded
+    assert d.set_parameter('voltage_limit', 24.0).successful
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(120)
+def test_two_leaders_fail_safe_until_one_remains(disarmed):
+    _proc, d = disarmed
+    d.steps(5)
+    assert d.trigger(d.arm_client).success
+    d.steps(20)
+    second = d.probe.node.create_publisher(MultiDOFJointTrajectory, '/leader/reference',
+                                           qos.REFERENCE_PUB)
+    d.probe.spin_until(lambda: second.get_subscription_count() > 0, 30, 'the second leader')
+    d.steps(20, ref_pub=second)
+    count = len(d.states)
+    d.steps(20)
+    rows = np.array(d.states[count:])
+    assert len(rows) and np.all(rows[:, INDEX['failsafe']] == 1.0)
+    assert not np.any(rows[:, [INDEX['u_r'], INDEX['u_l']]])
+    d.probe.spin_until(lambda: '2 publishers' in d.diagnostics[-1].message, 10, 'the error')
+    assert d.diagnostics[-1].level[0] == ERROR
+    d.probe.node.destroy_publisher(second)
+    d.probe.spin_for(1.5)      # the diagnostics timer sees one publisher again
+    count = len(d.states)
+    d.steps(20)
+    rows = np.array(d.states[count:])
+    assert np.any(rows[:, INDEX['failsafe']] == 0.0)
+
+
+def _faulty(tmp_path, mode):
+    env = make_ros_env(tmp_path / 'ros_log')
+    proc = start(tmp_path, env, ['-p', 'arm_ramp_time:=0.0'], 'faulty_follower.py',
+                 {'FAULT': mode, 'FAULT_AFTER': '20'})
+    return env, proc
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize('mode', ['raise', 'nan'])
+def test_an_injected_fault_sends_zero_reports_error_and_is_latched(tmp_path, mode):
+    env, proc = _faulty(tmp_path, mode)
+    try:
+        with ProbeNode(env) as probe:
+            d = Driver(probe)
+            d.steps(5)
+            assert d.trigger(d.arm_client).success
+            d.steps(60)   # the 20th controlled step fails
+            u = np.array(d.voltages)
+            moving = np.flatnonzero(np.abs(u).max(axis=1) > 0)
+            assert len(moving) >= 10
+            after = u[moving[-1] + 1:]
+            assert len(after) >= 20 and not np.any(after)   # zeros from the fault on
+            probe.spin_until(lambda: d.state()['state'] == 'fault', 10, 'the fault state')
+            state = d.state()
+            assert state['level'] == ERROR and state['armed'] == 'false'
+            assert ('injected fault' if mode == 'raise' else 'non-finite command') \
+                in state['message']
+            assert proc.poll() is None      # the node keeps failing safe
+            assert d.trigger(d.arm_client).success   # re-arming clears the fault
+            count = len(d.voltages)
+            d.steps(10)
+            assert np.any(np.array(d.voltages[count:]))
+    finally:
+        stop_nodes([proc])
+        release_domain(env['ROS_DOMAIN_ID'])
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(120)
+def test_an_exception_escaping_every_guard_exits_after_zero_volts(tmp_path):
+    env, proc = _faulty(tmp_path, 'escape')
+    try:
+        with ProbeNode(env) as probe:
+            d = Driver(probe)
+            d.steps(5)
+            assert d.trigger(d.arm_client).success
+            deadline = time.monotonic() + 30
+            while proc.poll() is None and time.monotonic() < deadline:
+                d.steps(5)
+            assert proc.wait(30) == 1
+            probe.spin_for(0.5)
+            u = np.array(d.voltages)
+            assert np.abs(u).max() > 0 and not np.any(u[-1])   # the last word is zero
+        proc.log_file.flush()
+        assert 'injected fault' in proc.log_path.read_text()
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+        stop_nodes([proc])
+        release_domain(env['ROS_DOMAIN_ID'])
