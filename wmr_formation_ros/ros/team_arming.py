@@ -1,0 +1,71 @@
+"""
+Team-level arming: call every follower's ``~/arm`` until each accepted (issue #14).
+
+A follower refuses ``~/arm`` until its poses and the leader reference pass every
+check (:mod:`.arming`), so the team is armed once every follower is ready: the
+bringup (``wmr-formation run --no-simulator``) calls :func:`arm_team` after the
+team is up.  Used with any rclpy node and a function that spins it.
+"""
+
+import time
+
+from std_srvs.srv import Trigger
+
+RETRY_S = 0.5   # s between two calls to a follower that refused
+
+
+def arm_service(robot):
+    """Name of the ``std_srvs/Trigger`` arm service of ``robot``'s follower."""
+    return f'/{robot}/follower_controller/arm'
+
+
+def arm_team(node, robots, spin, timeout, stop=lambda: False):
+    """
+    Arm every follower of ``robots``; return ``{robot: answer message}``.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        Node that creates the service clients.
+    robots : sequence of str
+        Robot names (namespaces).
+    spin : callable
+        ``spin(seconds)`` processes the node's callbacks for about that long.
+    timeout : float
+        s; RuntimeError naming the followers not armed (and their last answer).
+    stop : callable
+        Returns True to give up early (Ctrl-C); RuntimeError then.
+
+    """
+    clients = {r: node.create_client(Trigger, arm_service(r)) for r in robots}
+    answers, futures, next_call = {}, {}, dict.fromkeys(robots, 0.0)
+    armed = set()
+    deadline = time.monotonic() + float(timeout)
+    try:
+        while len(armed) < len(clients):
+            now = time.monotonic()
+            if stop() or now > deadline:
+                missing = [f'{r} ({answers.get(r, "no answer")})' for r in robots
+                           if r not in armed]
+                raise RuntimeError(f'followers not armed after {timeout:g} s: '
+                                   + ', '.join(missing))
+            for robot, client in clients.items():
+                if robot in armed or robot in futures or now < next_call[robot] \
+                        or not client.service_is_ready():
+                    continue
+                futures[robot] = client.call_async(Trigger.Request())
+            spin(0.05)
+            for robot, future in list(futures.items()):
+                if not future.done():
+                    continue
+                del futures[robot]
+                result = future.result()
+                answers[robot] = result.message
+                if result.success:
+                    armed.add(robot)
+                else:
+                    next_call[robot] = time.monotonic() + RETRY_S
+        return answers
+    finally:
+        for client in clients.values():
+            node.destroy_client(client)
