@@ -4,7 +4,10 @@ Launch a formation team (thin wrapper over :mod:`wmr_formation_ros.team`).
 ``ros2 launch wmr_formation_ros formation.launch.py config:=1 variant:=default
 simulator:=true lockstep:=false visualizer:=true`` starts exactly the processes that
 ``wmr-formation run`` starts (same specs, through ``team.launch_node_kwargs``);
-``duration`` (s, simulator only) defaults to the scenario's ``T_f``.
+``duration`` (s, simulator only) defaults to the scenario's ``T_f``; ``only`` keeps a
+comma-separated subset of the team (``leader``, ``simulator``, ``visualizer``, robot
+names) and ``remap`` takes ``;``-separated per-robot remaps
+``follower_1:pose:=/vrpn_mocap/robot1/pose`` (docs/multi_machine.md).
 """
 
 from launch import LaunchDescription
@@ -12,7 +15,8 @@ from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from wmr_formation_ros.team import launch_node_kwargs, parse_bool, team_specs
+from wmr_formation_ros.team import (launch_node_kwargs, load, parse_bool, select_parts,
+                                    team_specs)
 
 ARGUMENTS = (
     ('config', '1', 'scenario 1, 2, 3, a scenario name or a scenario parameter file'),
@@ -22,14 +26,21 @@ ARGUMENTS = (
     ('lockstep', 'false', 'true: the simulator steps the team through /clock'),
     ('visualizer', 'false', 'true: also formation_visualizer (/formation/markers)'),
     ('duration', '', 's of simulated time; empty = the scenario length'),
+    ('only', '', 'comma-separated parts to start (leader, simulator, visualizer, robots); '
+     'empty = all'),
+    ('remap', '', "';'-separated per-robot remaps ROBOT:FROM:=TO"),
 )
 
 
-def node_kwargs(config, variant, simulator, lockstep, visualizer, duration=''):
+def node_kwargs(config, variant, simulator, lockstep, visualizer, duration='', only='',
+                remap=''):
     """Node keyword arguments of a team from launch-argument strings (no launch import)."""
     specs = team_specs(config, variant, parse_bool(simulator), parse_bool(lockstep),
                        float(duration) if duration else None,
-                       visualizer=parse_bool(visualizer))
+                       visualizer=parse_bool(visualizer),
+                       remaps=[r for r in remap.split(';') if r.strip()])
+    if only.strip():
+        specs = select_parts(specs, only.split(','), load(config, variant)[1].robots)
     return [launch_node_kwargs(spec) for spec in specs]
 
 

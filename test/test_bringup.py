@@ -81,11 +81,11 @@ def test_launch_wrapper_matches_bringup(monkeypatch, tmp_path):
     actions = description.args[0]
     defaults = {a.args[0]: a.kwargs['default_value'] for a in actions[:-1]}
     assert set(defaults) == {'config', 'variant', 'simulator', 'lockstep', 'visualizer',
-                             'duration'}
+                             'duration', 'only', 'remap'}
     cases = [{'config': '1', 'variant': 'default', 'simulator': 'true', 'lockstep': 'true',
-              'visualizer': 'true', 'duration': '12.5'},
+              'visualizer': 'true', 'duration': '12.5', 'only': '', 'remap': ''},
              {'config': '2', 'variant': 'paper', 'simulator': 'false', 'lockstep': 'false',
-              'visualizer': 'false', 'duration': ''}]
+              'visualizer': 'false', 'duration': '', 'only': '', 'remap': ''}]
     for case in cases:
         nodes = actions[-1].kwargs['function'](case)
         specs = team_specs(case['config'], case['variant'], case['simulator'] == 'true',

@@ -21,7 +21,12 @@ scenario ``1``/``2``/``3``, a scenario name or a scenario parameter file, in the
   simulator's only ``/clock`` listener and starting it last starts the run);
 * ``followers_per_process`` > 1: the followers run in ``follower_team`` processes
   of that many follower nodes each (one executor per process) instead of one
-  ``follower_controller`` process each.
+  ``follower_controller`` process each;
+* ``remaps`` (:func:`parse_remap`, e.g. ``follower_1:pose:=/vrpn_mocap/robot1/pose``)
+  remap one topic of one follower (in a ``follower_team`` process: of that node only);
+* :func:`select_parts` keeps a subset of the team (``--only leader,recorder``,
+  ``--only follower_2``) with exactly the parameters of the whole team, so that the
+  parts started on several computers agree (docs/multi_machine.md).
 """
 
 from dataclasses import dataclass, field
@@ -45,7 +50,8 @@ class ProcessSpec:
     namespace: str = ''
     params_files: tuple = ()
     parameters: tuple = field(default_factory=tuple)   # ((name, value), ...), applied last
-    arguments: tuple = ()   # non-ROS arguments (the robots of a follower_team)
+    arguments: tuple = ()   # non-ROS arguments (the robots of a follower_team, their remaps)
+    remaps: tuple = ()      # ((from, to), ...) of a single-node process
 
     @property
     def fqn(self):
@@ -62,6 +68,8 @@ class ProcessSpec:
         args = [] if self.hosts_several_nodes else ['-r', f'__node:={self.name}']
         if self.namespace:
             args += ['-r', f'__ns:={self.namespace}']
+        for source, target in self.remaps:
+            args += ['-r', f'{source}:={target}']
         for path in self.params_files:
             args += ['--params-file', str(path)]
         for name, value in self.parameters:
@@ -98,6 +106,8 @@ def launch_node_kwargs(spec):
         del kwargs['name']   # launch_ros would remap every node of the process
     if spec.arguments:
         kwargs['arguments'] = list(spec.arguments)
+    if spec.remaps:
+        kwargs['remappings'] = [tuple(r) for r in spec.remaps]
     if spec.namespace:
         kwargs['namespace'] = spec.namespace
     return kwargs
@@ -111,6 +121,68 @@ def parse_bool(text):
     if value in ('false', '0', 'no', 'off'):
         return False
     raise ValueError(f'expected true or false, not {text!r}')
+
+
+@dataclass(frozen=True)
+class Remap:
+    """One topic remap of one follower: ``robot:source:=target``."""
+
+    robot: str
+    source: str
+    target: str
+
+    def argument(self):
+        """
+        Return the ``follower_team`` argument ``robot:source=target``.
+
+        (``:=`` outside ``--ros-args`` is rcl's deprecated global remap syntax.)
+        """
+        return f'{self.robot}:{self.source}={self.target}'
+
+
+def parse_remap(text, sep=':='):
+    """Parse ``ROBOT:FROM:=TO`` (``follower_1:pose:=/vrpn_mocap/robot1/pose``); ValueError."""
+    head, sep, target = str(text).partition(sep)
+    robot, colon, source = head.partition(':')
+    if not (sep and colon and robot.strip('/') and source and target):
+        raise ValueError(f'a remap is ROBOT:FROM:=TO (e.g. follower_1:pose:=/vrpn_mocap/'
+                         f'robot1/pose), not {text!r}')
+    return Remap(robot.strip('/'), source, target)
+
+
+# parts of a team that --only names besides the robots
+PARTS = {'simulator': 'plant_simulator', 'leader': 'virtual_leader', 'visualizer': VISUALIZER}
+RECORDER = 'recorder'   # the bringup's own node (progress, bag, results, team arming)
+
+
+def select_parts(specs, parts, robots):
+    """
+    Keep the processes of ``parts`` (``simulator``, ``leader``, ``visualizer``, robots).
+
+    ``recorder`` is not a process (the bringup's own node) and is accepted; a
+    ``follower_team`` process keeps only the selected robots (and their remaps).
+    Raises ValueError naming an unknown part.
+    """
+    parts = [p.strip() for p in parts if p.strip()]
+    known = set(PARTS) | {RECORDER} | set(robots)
+    unknown = [p for p in parts if p not in known]
+    if unknown:
+        raise ValueError(f'unknown part(s) {unknown} for --only; the parts of this team are '
+                         f'{sorted(PARTS) + [RECORDER]} and the robots {list(robots)}')
+    wanted = set(parts)
+    chosen = []
+    for spec in specs:
+        if spec.executable == TEAM:
+            keep = tuple(a for a in spec.arguments if a.split(':', 1)[0] in wanted)
+            if any(':' not in a for a in keep):
+                chosen.append(ProcessSpec(spec.executable, spec.name, spec.namespace,
+                                          spec.params_files, spec.parameters, keep))
+        elif spec.executable == 'follower_controller':
+            if spec.namespace.strip('/') in wanted:
+                chosen.append(spec)
+        elif any(PARTS[p] == spec.executable for p in wanted if p in PARTS):
+            chosen.append(spec)
+    return chosen
 
 
 def load(config, variant='default', extra=()):
@@ -158,7 +230,7 @@ def replicated_file(config, n_robots, path, variant='default', extra=()):
 
 def team_specs(config, variant='default', simulator=True, lockstep=False, duration=None,
                record_path=None, extra=(), visualizer=False, wait_for_start=False,
-               followers_per_process=1):
+               followers_per_process=1, remaps=()):
     """
     Return the ordered :class:`ProcessSpec` list of a team.
 
@@ -224,15 +296,23 @@ def team_specs(config, variant='default', simulator=True, lockstep=False, durati
     per = int(followers_per_process)
     if per < 1:
         raise ValueError(f'followers_per_process must be >= 1, not {per}')
+    remaps = [r if isinstance(r, Remap) else parse_remap(r) for r in remaps]
+    strangers = sorted({r.robot for r in remaps} - set(scenario.robots))
+    if strangers:
+        raise ValueError(f'remap for {strangers}: not a robot of the team {scenario.robots}')
     if per == 1:
         for robot in scenario.robots:
             specs.append(ProcessSpec('follower_controller', 'follower_controller',
-                                     f'/{robot}', files, follower_params))
+                                     f'/{robot}', files, follower_params,
+                                     remaps=tuple((r.source, r.target) for r in remaps
+                                                  if r.robot == robot)))
     else:
         robots = scenario.robots
         for j in range(0, len(robots), per):
+            group = robots[j:j + per]
             specs.append(ProcessSpec(TEAM, f'{TEAM}_{j // per + 1}', '', files,
-                                     follower_params, tuple(robots[j:j + per])))
+                                     follower_params, tuple(group) + tuple(
+                                         r.argument() for r in remaps if r.robot in group)))
     if visualizer:
         rho, theta = scenario.formation()
         specs.append(ProcessSpec(VISUALIZER, VISUALIZER, '', files, (

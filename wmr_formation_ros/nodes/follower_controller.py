@@ -137,8 +137,12 @@ class ParameterChange:
 class FollowerController(FormationNode):
     """ROS wrapper of one follower's formation controller."""
 
-    def __init__(self, namespace=None):
-        super().__init__(NAME, **({} if namespace is None else {'namespace': namespace}))
+    def __init__(self, namespace=None, remaps=()):
+        kwargs = {} if namespace is None else {'namespace': namespace}
+        if remaps:   # this node only (a follower_team hosts several)
+            kwargs['cli_args'] = ['--ros-args'] + [
+                a for source, target in remaps for a in ('-r', f'{source}:={target}')]
+        super().__init__(NAME, **kwargs)
         self.params = ParameterSet(self, follower_specs())
         view = self.params.view
         self.robot = self.get_namespace().strip('/') or NAME

@@ -9,7 +9,10 @@ the scenario files), read by a short-lived ``follower_team`` node.  Every follow
 node reads its parameters from the same files as a separate process would (its
 ``/<robot>/follower_controller`` section, ``-p`` overrides act on all of them) and
 behaves exactly like ``follower_controller``: same topics, QoS, fail-safe and
-lockstep rules.  Do not remap ``__node`` or ``__ns`` (that would rename every node).
+lockstep rules.  Do not remap ``__node`` or ``__ns`` (that would rename every node),
+and do not remap ``pose`` with ``-r`` (that remaps it for every node): an argument
+``ROBOT:FROM=TO`` (``follower_1:pose=/vrpn_mocap/robot1/pose``; ``:=`` would be rcl's
+deprecated global remap) remaps a topic of that robot's node only.
 
 Hosting many followers in one process saves the per-process interpreter, DDS
 participant and memory (BENCHMARKS.md); the followers then share one core.
@@ -23,13 +26,25 @@ from rclpy.utilities import remove_ros_args
 
 from .follower_controller import FollowerController
 from ..ros.runtime import main_for
+from ..team import parse_remap
 
 NAME = 'follower_team'
 
 
 def robots_from(argv):
     """Robot names given before ``--ros-args`` (empty: use the ``robots`` parameter)."""
-    return [a.strip('/') for a in remove_ros_args(args=list(argv))[1:] if a.strip('/')]
+    return [a.strip('/') for a in remove_ros_args(args=list(argv))[1:]
+            if a.strip('/') and '=' not in a]
+
+
+def remaps_from(argv):
+    """Per-robot remaps ``ROBOT:FROM=TO`` given before ``--ros-args``: {robot: [(from, to)]}."""
+    remaps = {}
+    for arg in remove_ros_args(args=list(argv))[1:]:
+        if '=' in arg:
+            remap = parse_remap(arg, '=')
+            remaps.setdefault(remap.robot, []).append((remap.source, remap.target))
+    return remaps
 
 
 def robots_parameter():
@@ -45,15 +60,20 @@ def robots_parameter():
     return list(value)
 
 
-def build_team(robots=None):
+def build_team(robots=None, remaps=None):
     """Create one follower node per robot (``None``: the ``robots`` parameter)."""
     robots = list(robots) if robots else robots_parameter()
+    remaps = dict(remaps or {})
     if len(set(robots)) != len(robots):
         raise ValueError(f'robot names must be unique, got {robots}')
+    strangers = sorted(set(remaps) - set(robots))
+    if strangers:
+        raise ValueError(f'remap for {strangers}: not hosted here ({robots})')
     nodes = []
     try:
         for robot in robots:
-            nodes.append(FollowerController(namespace=f'/{robot}'))
+            nodes.append(FollowerController(namespace=f'/{robot}',
+                                            remaps=remaps.get(robot, ())))
     except Exception:
         for node in nodes:
             node.destroy_node()
@@ -63,8 +83,8 @@ def build_team(robots=None):
 
 def main(args=None):
     """Entry point of ``follower_team``."""
-    robots = robots_from(sys.argv)
-    main_for(lambda: build_team(robots), NAME)
+    robots, remaps = robots_from(sys.argv), remaps_from(sys.argv)
+    main_for(lambda: build_team(robots, remaps), NAME)
 
 
 if __name__ == '__main__':
