@@ -92,3 +92,27 @@ def test_the_launch_file_takes_only_and_remap(monkeypatch):
     assert [(n.get('namespace'), n['executable']) for n in nodes] == [
         (None, 'virtual_leader'), ('/follower_1', 'follower_controller')]
     assert nodes[1]['remappings'] == [('pose', '/vrpn_mocap/robot1/pose')]
+
+
+def test_simulation_isolates_whatever_the_caller_set(tmp_path):
+    from wmr_formation_ros.network import network_env
+    caller = {'ROS_DOMAIN_ID': '42', 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET',
+              'ROS_STATIC_PEERS': '192.168.10.11', 'PATH': '/usr/bin'}
+    env, network = network_env(True, tmp_path, 17, base=caller)
+    assert env['ROS_DOMAIN_ID'] == '17' and env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
+    assert 'ROS_STATIC_PEERS' not in env and network.isolated
+    assert 'isolated simulation' in network.describe()
+
+
+def test_hardware_keeps_the_caller_s_network(tmp_path):
+    from wmr_formation_ros.network import network_env
+    caller = {'ROS_DOMAIN_ID': '42', 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET',
+              'ROS_STATIC_PEERS': '192.168.10.11;192.168.10.12', 'PATH': '/usr/bin'}
+    env, network = network_env(False, tmp_path, base=caller)
+    assert env['ROS_DOMAIN_ID'] == '42' and env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'SUBNET'
+    assert env['ROS_STATIC_PEERS'] == '192.168.10.11;192.168.10.12'
+    assert 'ROS_DOMAIN_ID=42' in network.describe() and 'static' not in network.describe()
+    assert "caller's network" in network.describe()
+    env, network = network_env(False, tmp_path, 7, base={'PATH': '/usr/bin'})
+    assert env['ROS_DOMAIN_ID'] == '7' and 'ROS_AUTOMATIC_DISCOVERY_RANGE' not in env
+    assert network.discovery_range == 'SUBNET'   # ROS' default, stated

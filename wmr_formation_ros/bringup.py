@@ -5,9 +5,14 @@
 
 1. :func:`prepare` -- the team (:func:`wmr_formation_ros.team.team_specs`), grown to
    ``followers`` if asked (a parameter file written into the output directory);
-2. :func:`run_team` -- one process per node (:mod:`wmr_formation_ros.processes`) on an
-   isolated ROS domain (a free random ``ROS_DOMAIN_ID`` in 1..101 unless given,
-   ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``), watched by the bringup's own node
+2. :func:`run_team` -- one process per node (:mod:`wmr_formation_ros.processes`): with
+   the simulator on an isolated ROS domain (a free random ``ROS_DOMAIN_ID`` in 1..101
+   unless given, ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``), without it on the
+   caller's network (:mod:`wmr_formation_ros.network`; printed either way); with
+   ``only`` a part of the team (:func:`wmr_formation_ros.team.select_parts`, the rest
+   runs elsewhere in the same domain); without simulator the followers are armed
+   once every one is ready (:func:`wmr_formation_ros.ros.team_arming.arm_team`);
+   watched by the bringup's own node (the ``recorder`` part)
    (:class:`wmr_formation_ros.ros.monitor.Monitor`: progress, controller states,
    optional rosbag2 recording).  At the end (the simulator reached ``duration``, the
    wall-clock ``duration`` passed without simulator, or Ctrl-C) every child gets
@@ -34,9 +39,10 @@ from . import contract
 from .bag import BagWriter, read_series, team_info
 from .core.metrics import compute_metrics
 from .diagnostics import state_at
-from .processes import child_env, free_domain_id, node_command, NodeProcess, stop_processes
+from .network import network_env
+from .processes import node_command, NodeProcess, stop_processes
 from .results import format_summary, save_run
-from .team import load, replicated_file, team_specs, VISUALIZER
+from .team import load, RECORDER, replicated_file, select_parts, team_specs, VISUALIZER
 
 VARIANTS = ('paper', 'default')
 EXECUTORS = ('events', 'single')
@@ -77,6 +83,15 @@ class RunOptions:
         Followers per ``follower_team`` process (1: one ``follower_controller`` each).
     executor : str, optional
         ``events`` | ``single``: the nodes' rclpy executor.
+    only : tuple of str
+        Parts of the team to start here (``simulator``, ``leader``, ``recorder``,
+        ``visualizer``, robot names); empty: all.  Needs real time.
+    remaps : tuple of str
+        Per-robot remaps ``ROBOT:FROM:=TO`` (:func:`wmr_formation_ros.team.parse_remap`).
+    arm : bool
+        Without simulator, arm every follower once all are ready (needs the recorder).
+    arm_timeout : float
+        s to wait for every follower to accept ``~/arm``.
 
     """
 
@@ -94,6 +109,10 @@ class RunOptions:
     followers: int = None
     followers_per_process: int = 1
     executor: str = None
+    only: tuple = ()
+    remaps: tuple = ()
+    arm: bool = True
+    arm_timeout: float = 60.0
 
     def __post_init__(self):
         if self.lockstep is None:
@@ -118,8 +137,20 @@ class RunOptions:
             raise ValueError(f'executor must be one of {EXECUTORS}, not {self.executor!r}')
         if self.domain_id is not None and not 0 <= self.domain_id <= 232:
             raise ValueError(f'domain id must be in 0..232, not {self.domain_id}')
+        self.only = tuple(p.strip() for p in self.only if p.strip())
+        self.remaps = tuple(self.remaps)
+        if self.only and self.lockstep:
+            raise ValueError('--only needs --realtime or --no-simulator (a lockstep team '
+                             'runs in one bringup)')
+        if self.record is not None and not self.recorder:
+            raise ValueError('--record needs the recorder part (--only ...,recorder)')
         if self.record is not None and self.record.exists():
             raise ValueError(f'{self.record} exists; rosbag2 needs a new directory')
+
+    @property
+    def recorder(self):
+        """Return whether this bringup runs its own node, the recorder."""
+        return not self.only or RECORDER in self.only
 
     @property
     def mode(self):
@@ -174,7 +205,12 @@ def prepare(options):
     specs = team_specs(options.config, options.variant, options.simulator, options.lockstep,
                        duration, record_npz, extra, options.visualize,
                        wait_for_start=options.lockstep,
-                       followers_per_process=options.followers_per_process)
+                       followers_per_process=options.followers_per_process,
+                       remaps=options.remaps)
+    if options.only:
+        specs = select_parts(specs, options.only, scenario.robots)
+        if not any(s.executable == 'plant_simulator' for s in specs):
+            record_npz = None   # the simulator (if any) runs elsewhere
     return Team(files, scenario, duration, specs, record_npz)
 
 
@@ -200,20 +236,26 @@ def _wait_for(monitor, children, topics, stop, timeout=60.0):
         monitor.spin(0.05)
 
 
-def run_team(options, team, domain_id, bag=None, stream=sys.stdout):
+def run_team(options, team, env, network, bag=None, stream=sys.stdout):
     """Start the team's processes, watch until the end, stop them; return an :class:`Outcome`."""
-    from .ros.monitor import Monitor
     log_dir = options.output_dir / 'logs'
     log_dir.mkdir(exist_ok=True)
-    env = child_env(domain_id, log_dir / 'ros', executor=options.executor)
-    os.environ.update({k: env[k] for k in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE',
-                                           'ROS_LOG_DIR', 'AMENT_PREFIX_PATH')})
-    os.environ.pop('ROS_LOCALHOST_ONLY', None)
+    for key in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_STATIC_PEERS',
+                'ROS_LOG_DIR', 'AMENT_PREFIX_PATH', 'ROS_LOCALHOST_ONLY'):
+        if key in env:   # the bringup's own node joins the same network
+            os.environ[key] = env[key]
+        else:
+            os.environ.pop(key, None)
+    domain_id = network.domain_id
     robots = team.robots
     rho, theta = team.formation()
+    part = '' if not options.only else f', part {",".join(options.only)}'
     print(f'team {robots} ({options.mode}, '
-          f'{"simulator" if options.simulator else "hardware"}) on '
-          f'ROS_DOMAIN_ID={domain_id}; logs in {log_dir}', file=stream, flush=True)
+          f'{"simulator" if options.simulator else "hardware"}{part}) on '
+          f'{network.describe()}; logs in {log_dir}', file=stream, flush=True)
+    if not options.recorder:
+        return _run_part(options, team, env, log_dir, domain_id, stream)
+    from .ros.monitor import Monitor
     stop = {'count': 0}
 
     def on_signal(_signum, _frame):
@@ -239,6 +281,14 @@ def run_team(options, team, domain_id, bag=None, stream=sys.stdout):
         _wait_for(monitor, children, [t for t in monitor.topics if t.endswith(ends)], stop)
         children += [_start(spec, env, log_dir) for spec in last]
         _wait_for(monitor, children, [contract.REFERENCE.name], stop)
+        if not options.simulator and options.arm:
+            from .ros.team_arming import arm_team
+            print(f'arming {robots} once every follower is ready (~/arm)', file=stream,
+                  flush=True)
+            arm_team(monitor.node, robots, monitor.spin, options.arm_timeout,
+                     lambda: bool(stop['count']))
+            print('every follower armed; the leader is paused: call /virtual_leader/start',
+                  file=stream, flush=True)
         if options.lockstep:
             monitor.subscribe(contract.CLOCK.name)
             # our readers see every writer; give the writers time to see our readers too
@@ -289,6 +339,39 @@ def run_team(options, team, domain_id, bag=None, stream=sys.stdout):
            and code != -signal.SIGINT]
     return Outcome(domain_id, codes, [c.name for c in failed], bad, bool(stop['count']),
                    time.perf_counter() - start, states)
+
+
+def _run_part(options, team, env, log_dir, domain_id, stream):
+    """Run a part without the recorder: start, wait (duration, Ctrl-C), stop."""
+    stop = {'count': 0}
+
+    def on_signal(_signum, _frame):
+        stop['count'] += 1
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    children, failed, codes = [], [], []
+    start = time.perf_counter()
+    try:
+        children = [_start(spec, env, log_dir) for spec in team.specs]
+        sim = next((c for c in children if c.spec.executable == 'plant_simulator'), None)
+        while not stop['count'] and time.perf_counter() - start < team.duration:
+            time.sleep(0.25)
+            dead = [c for c in children if c.poll() is not None]
+            if sim is not None and sim in dead and sim.returncode == 0:
+                break
+            if dead:
+                failed = dead
+                break
+        codes = stop_processes(children)
+    finally:
+        if any(c.poll() is None for c in children):
+            stop_processes([c for c in children if c.poll() is None], 2.0)
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+    bad = [(c.name, code) for c, code in zip(children, codes) if code not in (0, None)
+           and code != -signal.SIGINT]
+    return Outcome(domain_id, codes, [c.name for c in failed], bad, bool(stop['count']),
+                   time.perf_counter() - start, {})
 
 
 def team_series(team, states):
@@ -363,9 +446,11 @@ def run(options, stream=sys.stdout):
 
     """
     team = prepare(options)
-    if not options.simulator and options.record is None:
+    if not options.simulator and options.record is None and options.recorder:
         options.record = options.output_dir / 'bag'
-    domain_id = free_domain_id() if options.domain_id is None else int(options.domain_id)
+    env, network = network_env(options.simulator, options.output_dir / 'logs' / 'ros',
+                               options.domain_id, executor=options.executor)
+    domain_id = network.domain_id
     bag = None
     if options.record is not None:
         rho, theta = team.formation()
@@ -374,10 +459,17 @@ def run(options, stream=sys.stdout):
         info['domain_id'] = domain_id
         bag = BagWriter(options.record, info)
     try:
-        outcome = run_team(options, team, domain_id, bag, stream)
+        outcome = run_team(options, team, env, network, bag, stream)
     finally:
         if bag is not None:
             bag.close()
+    if not options.recorder:
+        print(f'part {",".join(options.only)} stopped (the recorder runs elsewhere: no '
+              'results here)', file=stream, flush=True)
+        return 1 if outcome.bad or outcome.failed else 0
+    if options.simulator and team.record_npz is None:
+        print('the simulator runs in another part: no results here', file=stream)
+        return 1 if outcome.bad or outcome.failed else 0
     if options.simulator:
         if not team.record_npz.exists():
             print('the simulator wrote no record; no results', file=stream)

@@ -267,7 +267,9 @@ def cmd_run(args):
             simulator=not args.no_simulator, record=args.record, output_dir=args.output,
             domain_id=args.domain_id, extra=tuple(args.params_file), visualize=args.visualize,
             progress=not args.no_progress, followers=args.followers,
-            followers_per_process=args.followers_per_process, executor=args.executor)
+            followers_per_process=args.followers_per_process, executor=args.executor,
+            only=tuple(args.only.split(',')) if args.only else (), remaps=tuple(args.remap),
+            arm=not args.no_arm)
         _check_scenario(Scenario(files))
     except (ValueError, KeyError, TypeError) as exc:
         raise UsageError(config_error(exc, files)) from None
@@ -402,6 +404,14 @@ def build_parser():
     p.add_argument('--executor', choices=('events', 'single'),
                    help='rclpy executor of the nodes (default events; '
                    '$WMR_FORMATION_EXECUTOR)')
+    p.add_argument('--only', metavar='PARTS',
+                   help='start only these comma-separated parts of the team: simulator, '
+                        'leader, recorder, visualizer, robot names (docs/multi_machine.md)')
+    p.add_argument('--remap', action='append', default=[], metavar='ROBOT:FROM:=TO',
+                   help='remap one topic of one follower, e.g. '
+                        'follower_1:pose:=/vrpn_mocap/robot1/pose (repeatable)')
+    p.add_argument('--no-arm', action='store_true',
+                   help='without simulator: leave arming the followers (~/arm) to you')
     p.set_defaults(func=cmd_run)
     p = sub.add_parser('plot', help='Fig. 5-style figures of a bag or a result directory')
     p.add_argument('source', metavar='BAG_OR_RESULT_DIR')

@@ -1,0 +1,70 @@
+"""
+Issue #14 §1: two bringups in one ROS domain (``--only`` halves) form one team.
+
+Part A (``simulator,leader,recorder``) and part B (the two followers) run as
+separate ``wmr-formation run`` processes on one domain, as two computers would;
+A's results show that the team converged.  Real time on a 2-core machine:
+generous bounds only.
+"""
+
+import json
+import signal
+import subprocess
+import sys
+
+from conftest import next_domain_id, release_domain
+import numpy as np
+import pytest
+from ros_test_utils import ROOT
+import yaml
+
+from wmr_formation_ros.results import load_series
+
+CLI = [sys.executable, '-m', 'wmr_formation_ros.cli']
+DURATION = 14.0   # s of wall time for the simulated half
+# test_ros_team.py: offline ||e|| < 0.055 m over the last 5 s; real time 0.3 m bound
+ERROR_BOUND = 0.3
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+@pytest.mark.timeout(150)
+def test_two_bringups_in_one_domain_form_one_team(tmp_path, ros_env):
+    domain = next_domain_id()
+    two = tmp_path / 'two_robots.yaml'
+    two.write_text(yaml.safe_dump({'/**': {'ros__parameters': {
+        'robots': ['follower_1', 'follower_2']}}}))
+    common = ['run', '1', '--params-file', str(two), '--realtime', '--domain-id', str(domain),
+              '--no-progress']
+    env = dict(ros_env, ROS_DOMAIN_ID=str(domain))
+    robots = subprocess.Popen(
+        CLI + common + ['--only', 'follower_1,follower_2', '--duration', '120',
+                        '--output', str(tmp_path / 'robots')],
+        env=env, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        start_new_session=True)
+    try:
+        base = subprocess.run(
+            CLI + common + ['--only', 'simulator,leader,recorder', '--duration', str(DURATION),
+                            '--output', str(tmp_path / 'base')],
+            env=env, cwd=ROOT, capture_output=True, text=True, timeout=110)
+        robots.send_signal(signal.SIGINT)
+        robots_out, _ = robots.communicate(timeout=30)
+    finally:
+        if robots.poll() is None:
+            robots.kill()
+            robots.wait()
+        release_domain(domain)
+    assert base.returncode == 0, base.stdout + base.stderr
+    assert f'ROS_DOMAIN_ID={domain}' in base.stdout and 'part simulator,leader,recorder' \
+        in base.stdout
+    assert robots.returncode == 0, robots_out
+    assert 'part follower_1,follower_2' in robots_out and 'no results here' in robots_out
+    series = load_series(tmp_path / 'base')
+    t, error = series['t'], np.linalg.norm(series['e'], axis=2)
+    last = t >= t[-1] - 3.0
+    assert t[-1] > DURATION - 2.0
+    assert np.all(np.isfinite(error[last])) and error[last].max() < ERROR_BOUND, \
+        error[last].max(axis=0)
+    first = int(np.argmax(np.all(np.isfinite(error), axis=1)))
+    assert error[first].min() > 1.0   # it did have to converge
+    assert json.loads((tmp_path / 'base' / 'metrics.json').read_text())
