@@ -16,9 +16,8 @@ from conftest import next_domain_id, release_domain
 import numpy as np
 import pytest
 from ros_test_utils import ROOT
-import yaml
-
 from wmr_formation_ros.results import load_series
+import yaml
 
 CLI = [sys.executable, '-m', 'wmr_formation_ros.cli']
 DURATION = 14.0   # s of wall time for the simulated half
