@@ -171,6 +171,15 @@ def test_a_reference_stamp_gap_starts_a_reapproach(armed):
     assert f.sup.arming.pending is not None
 
 
+def test_the_first_references_are_no_jump():
+    f = Follower(armed=True)
+    f.ref(f.now - 1500 * MS)   # latched samples, then the live stream after a gap
+    f.logs()
+    d = f.step()
+    assert d.action is Action.CONTROL and f.sup.arming.reapproach is None
+    np.testing.assert_array_equal(d.reference.z, LEADER[:2])   # the paper's transient
+
+
 def test_small_reference_motion_is_not_a_jump(armed):
     f = armed
     f.step(p=LEADER + np.array([0.01, 0.0, 0.0]))
@@ -230,7 +239,7 @@ def test_disarm_zeroes_and_rearming_restarts_the_observer(armed):
 VIEW = {'pose_timeout': 0.5, 'reference_timeout': 0.5, 'formation.transition_time': 3.0,
         'control_period': 0.02, 'hardware_voltage_limit': 24.0, 'max_future_stamp': 0.25,
         'quaternion_tolerance': 0.01, 'voltage_limit': 24.0, 'arm_ramp_time': 2.0,
-        'reference_jump': 0.05, 'reapproach_speed': 0.3}
+        'reference_jump': 0.05, 'reapproach_speed': 0.5}
 
 
 @pytest.mark.parametrize('name', sorted(check.UPPER))

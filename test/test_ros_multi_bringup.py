@@ -20,7 +20,7 @@ from wmr_formation_ros.results import load_series
 import yaml
 
 CLI = [sys.executable, '-m', 'wmr_formation_ros.cli']
-DURATION = 14.0   # s of wall time for the simulated half
+DURATION = 18.0   # s of wall time for the simulated half (the leader starts a few s late)
 # test_ros_team.py: offline ||e|| < 0.055 m over the last 5 s; real time 0.3 m bound
 ERROR_BOUND = 0.3
 

@@ -325,8 +325,9 @@ class FollowerSupervisor:
                 jump = f'leader reference jumped {moved:.3f} m'
         if jump is not None:
             self.references = ReferenceBuffer()
-            self.arming.jumped(jump)
-            self.logs.append(('warning', f'{jump}: re-approaching smoothly'))
+            if self.started:   # before the first control there is nothing to jump from
+                self.arming.jumped(jump)
+                self.logs.append(('warning', f'{jump}: re-approaching smoothly'))
         return self.references.add(stamp_ns, ref)
 
     def _gate(self, stamp_ns, pose, now_ns, steady_ns):

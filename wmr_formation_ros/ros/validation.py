@@ -26,7 +26,7 @@ HARDWARE_VOLTAGE_LIMIT = 24.0  # V
 TRANSITION_TIME = 3.0          # s, duration of a runtime formation change
 ARM_RAMP_TIME = 2.0            # s, voltage ramp from 0 to voltage_limit after ~/arm
 REFERENCE_JUMP = 0.05          # m, a larger reference jump starts a re-approach
-REAPPROACH_SPEED = 0.3         # m/s, largest extra speed a re-approach asks for
+REAPPROACH_SPEED = 0.5         # m/s, largest extra speed a re-approach asks for
 
 # Upper bounds of the safety parameters (descriptor ranges and the checks below):
 # a watchdog of hours is no watchdog, and 1e300 s overflows the nanosecond clock.
