@@ -242,11 +242,6 @@ class FollowerController(FormationNode):
         """Reject a change the validation or the core builders refuse, with the reason."""
         names = tuple(p.name for p in parameters)
         view = self.params.candidate(parameters)
-        if self.sup.armed:
-            reason = check.armed_change_error(self.params.view, {n: view[n] for n in names})
-            if reason is not None:
-                self._pending_change = None
-                return SetParametersResult(successful=False, reason=reason)
         try:
             plan = None
             if changes_formation(names):
@@ -262,6 +257,12 @@ class FollowerController(FormationNode):
         except (ValueError, KeyError, TypeError) as exc:
             self._pending_change = None
             return SetParametersResult(successful=False, reason=error_message(exc))
+        # a valid change may still be refused while armed (safety parameters, a higher limit)
+        reason = check.armed_change_error(self.params.view, {n: view[n] for n in names}) \
+            if self.sup.armed else None
+        if reason is not None:
+            self._pending_change = None
+            return SetParametersResult(successful=False, reason=reason)
         return SetParametersResult(successful=True)
 
     def _apply(self, parameters):
