@@ -116,3 +116,18 @@ def test_hardware_keeps_the_caller_s_network(tmp_path):
     env, network = network_env(False, tmp_path, 7, base={'PATH': '/usr/bin'})
     assert env['ROS_DOMAIN_ID'] == '7' and 'ROS_AUTOMATIC_DISCOVERY_RANGE' not in env
     assert network.discovery_range == 'SUBNET'   # ROS' default, stated
+
+
+@pytest.mark.parametrize('args, message', [
+    (['--realtime', '--only', 'folower_2'], "unknown part(s) ['folower_2']"),
+    (['--only', 'follower_2'], '--only needs --realtime or --no-simulator'),
+    (['--no-simulator', '--remap', 'robot7:pose:=/x'], "'robot7' is not a robot"),
+    (['--no-simulator', '--remap', 'follower_1:pose'], 'a remap is ROBOT:FROM:=TO'),
+])
+def test_run_refuses_bad_parts_and_remaps_in_one_line(tmp_path, args, message):
+    import subprocess
+    proc = subprocess.run([sys.executable, '-m', 'wmr_formation_ros.cli', 'run', '1', *args,
+                           '--output', str(tmp_path), '--no-progress'],
+                          capture_output=True, text=True, timeout=60, cwd=ROOT)
+    assert proc.returncode == 2 and message in proc.stderr, proc.stderr
+    assert 'Traceback' not in proc.stderr

@@ -256,6 +256,16 @@ def cmd_bench(args):
     return bench_main(args)
 
 
+def _check_parts(options, robots):
+    """Refuse unknown ``--only`` parts and remaps of robots not in the team (ValueError)."""
+    from .team import parse_remap, select_parts
+    select_parts([], options.only, robots)
+    for text in options.remaps:
+        robot = parse_remap(text).robot
+        if robot not in robots:
+            raise ValueError(f'--remap {text}: {robot!r} is not a robot of the team {robots}')
+
+
 def cmd_run(args):
     """``wmr-formation run``."""
     from .bringup import run, RunOptions
@@ -271,6 +281,7 @@ def cmd_run(args):
             only=tuple(args.only.split(',')) if args.only else (), remaps=tuple(args.remap),
             arm=not args.no_arm)
         _check_scenario(Scenario(files))
+        _check_parts(options, Scenario(files).robots)
     except (ValueError, KeyError, TypeError) as exc:
         raise UsageError(config_error(exc, files)) from None
     return run(options)
