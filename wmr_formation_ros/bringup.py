@@ -92,6 +92,8 @@ class RunOptions:
         Without simulator, arm every follower once all are ready (needs the recorder).
     arm_timeout : float
         s to wait for every follower to accept ``~/arm``.
+    start_leader : bool
+        Without simulator, start the (paused) leader once the team is armed.
 
     """
 
@@ -113,6 +115,7 @@ class RunOptions:
     remaps: tuple = ()
     arm: bool = True
     arm_timeout: float = 60.0
+    start_leader: bool = False
 
     def __post_init__(self):
         if self.lockstep is None:
@@ -287,8 +290,13 @@ def run_team(options, team, env, network, bag=None, stream=sys.stdout):
                   flush=True)
             arm_team(monitor.node, robots, monitor.spin, options.arm_timeout,
                      lambda: bool(stop['count']))
-            print('every follower armed; the leader is paused: call /virtual_leader/start',
-                  file=stream, flush=True)
+            if options.start_leader:
+                from .ros.team_arming import call_trigger
+                call_trigger(monitor.node, '/virtual_leader/start', monitor.spin, 30.0)
+                print('every follower armed; leader started', file=stream, flush=True)
+            else:
+                print('every follower armed; the leader is paused: call '
+                      '/virtual_leader/start', file=stream, flush=True)
         if options.lockstep:
             monitor.subscribe(contract.CLOCK.name)
             # our readers see every writer; give the writers time to see our readers too

@@ -279,7 +279,7 @@ def cmd_run(args):
             progress=not args.no_progress, followers=args.followers,
             followers_per_process=args.followers_per_process, executor=args.executor,
             only=tuple(args.only.split(',')) if args.only else (), remaps=tuple(args.remap),
-            arm=not args.no_arm)
+            arm=not args.no_arm, start_leader=args.start_leader)
         _check_scenario(Scenario(files))
         _check_parts(options, Scenario(files).robots)
     except (ValueError, KeyError, TypeError) as exc:
@@ -423,6 +423,8 @@ def build_parser():
                         'follower_1:pose:=/vrpn_mocap/robot1/pose (repeatable)')
     p.add_argument('--no-arm', action='store_true',
                    help='without simulator: leave arming the followers (~/arm) to you')
+    p.add_argument('--start-leader', action='store_true',
+                   help='without simulator: start the paused leader once the team is armed')
     p.set_defaults(func=cmd_run)
     p = sub.add_parser('plot', help='Fig. 5-style figures of a bag or a result directory')
     p.add_argument('source', metavar='BAG_OR_RESULT_DIR')

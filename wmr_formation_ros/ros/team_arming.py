@@ -69,3 +69,25 @@ def arm_team(node, robots, spin, timeout, stop=lambda: False):
     finally:
         for client in clients.values():
             node.destroy_client(client)
+
+
+def call_trigger(node, service, spin, timeout):
+    """Call a ``std_srvs/Trigger`` service once; return its message (RuntimeError if refused)."""
+    client = node.create_client(Trigger, service)
+    deadline = time.monotonic() + float(timeout)
+    try:
+        while not client.service_is_ready():
+            if time.monotonic() > deadline:
+                raise RuntimeError(f'{service} is not available after {timeout:g} s')
+            spin(0.05)
+        future = client.call_async(Trigger.Request())
+        while not future.done():
+            if time.monotonic() > deadline:
+                raise RuntimeError(f'{service} did not answer within {timeout:g} s')
+            spin(0.05)
+        result = future.result()
+        if not result.success:
+            raise RuntimeError(f'{service} refused: {result.message}')
+        return result.message
+    finally:
+        node.destroy_client(client)
