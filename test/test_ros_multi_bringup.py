@@ -23,6 +23,7 @@ CLI = [sys.executable, '-m', 'wmr_formation_ros.cli']
 DURATION = 18.0   # s of wall time for the simulated half (the leader starts a few s late)
 # test_ros_team.py: offline ||e|| < 0.055 m over the last 5 s; real time 0.3 m bound
 ERROR_BOUND = 0.3
+HARDWARE = 20.0   # s of wall time of the hardware bringup
 
 
 @pytest.mark.ros
@@ -67,3 +68,45 @@ def test_two_bringups_in_one_domain_form_one_team(tmp_path, ros_env):
     first = int(np.argmax(np.all(np.isfinite(error), axis=1)))
     assert error[first].min() > 1.0   # it did have to converge
     assert json.loads((tmp_path / 'base' / 'metrics.json').read_text())
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+@pytest.mark.timeout(150)
+def test_a_hardware_bringup_arms_the_team_then_starts_the_leader(tmp_path, ros_env):
+    """The lab path: ``--no-simulator`` against robots that a second bringup simulates."""
+    domain = next_domain_id()
+    two = tmp_path / 'two_robots.yaml'
+    two.write_text(yaml.safe_dump({'/**': {'ros__parameters': {
+        'robots': ['follower_1', 'follower_2']}}}))
+    common = ['run', '1', '--params-file', str(two), '--no-progress']
+    # the caller's network: the hardware bringup keeps it, the simulated robots get it
+    env = dict(ros_env, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    robots = subprocess.Popen(
+        CLI + common + ['--realtime', '--only', 'simulator', '--domain-id', str(domain),
+                        '--duration', '120', '--output', str(tmp_path / 'robots')],
+        env=env, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        start_new_session=True)
+    try:
+        lab = subprocess.run(
+            CLI + common + ['--no-simulator', '--start-leader', '--duration', str(HARDWARE),
+                            '--output', str(tmp_path / 'lab')],
+            env=env, cwd=ROOT, capture_output=True, text=True, timeout=120)
+        robots.send_signal(signal.SIGINT)
+        robots.communicate(timeout=30)
+    finally:
+        if robots.poll() is None:
+            robots.kill()
+            robots.wait()
+        release_domain(domain)
+    out = lab.stdout + lab.stderr
+    assert lab.returncode == 0, out
+    assert f'ROS_DOMAIN_ID={domain}' in out and "the caller's network" in out
+    assert 'every follower armed; leader started' in out
+    series = load_series(tmp_path / 'lab')
+    error = np.linalg.norm(series['e'], axis=2)
+    valid = np.all(np.isfinite(error), axis=1)
+    assert valid.sum() > 100
+    # armed, ramped and re-approached: the error shrinks, never a dash (bounded speed)
+    first, last = error[valid][:25].mean(axis=0), error[valid][-25:].mean(axis=0)
+    assert np.all(last < 0.5 * first) and np.all(last < 1.0), (first, last)
