@@ -28,7 +28,8 @@ STEP_NS = 20_000_000
 REF_LEAD_NS = 5_000_000   # references are 5 ms older than poses: the node extrapolates
 # These tests compare every answer with the core; pauses of the scripted inputs (service
 # calls) must not trip the watchdog (tested in test_safety_follower.py).
-NO_WATCHDOG = ['-p', 'pose_timeout:=60.0', '-p', 'reference_timeout:=60.0']
+# the longest watchdog the follower accepts (issue #14 bounds): a slow step is no time-out
+NO_WATCHDOG = ['-p', 'pose_timeout:=2.0', '-p', 'reference_timeout:=2.0']
 
 
 class Harness:

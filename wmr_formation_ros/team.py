@@ -257,6 +257,8 @@ def team_specs(config, variant='default', simulator=True, lockstep=False, durati
         its recorder matched every publisher).
     followers_per_process : int
         Followers per ``follower_team`` process (1: one ``follower_controller`` each).
+    remaps : sequence of str or Remap
+        Per-robot topic remaps ``ROBOT:FROM:=TO`` (:func:`parse_remap`).
 
     Returns
     -------
