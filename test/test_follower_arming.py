@@ -54,7 +54,7 @@ class Follower:
         self.ref(self.now - 2 * MS, **ref)
         decision = self.sup.on_pose(self.now, 'world', pose, self.now, self.now)
         if decision.action is Action.CONTROL:
-            self.sup.controlled(False)
+            self.sup.controlled(np.zeros(2), 24.0)
         return decision
 
     def logs(self, level=None):
