@@ -18,6 +18,7 @@ setup(
         ('share/' + package_name + '/config', sorted(glob('config/*.yaml'))),
         ('share/' + package_name + '/launch', sorted(glob('launch/*.py'))),
         ('share/' + package_name + '/rviz', sorted(glob('rviz/*.rviz'))),
+        ('share/' + package_name + '/foxglove', sorted(glob('foxglove/*.json'))),
     ],
     install_requires=['setuptools', 'numpy', 'pyyaml'],
     extras_require={
