@@ -1,0 +1,104 @@
+"""``wmr-formation run --no-simulator`` against an external plant process (a lab's robots)."""
+
+import json
+from pathlib import Path
+import signal
+import subprocess
+import sys
+
+from conftest import make_ros_env, next_domain_id, release_domain
+from external_plant import formation_error, leader_at
+import numpy as np
+import pytest
+
+from wmr_formation_ros.bag import read_series
+from wmr_formation_ros.core.simulation import Scenario
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+CLI = [sys.executable, '-m', 'wmr_formation_ros.cli']
+PLANT = [sys.executable, str(ROOT / 'test' / 'external_plant.py')]
+RUN_S = 16.0   # s of wall clock the bringup runs once the leader is up
+TWO_ROBOTS = {'/**': {'ros__parameters': {'robots': ['follower_1', 'follower_2']}}}
+
+
+def two_robot_file(tmp_path):
+    path = tmp_path / 'two_robots.yaml'
+    path.write_text(yaml.safe_dump(TWO_ROBOTS))
+    return path
+
+
+def start_plant(env, out, *extra):
+    """Start the external plant; its output goes to ``out.with_suffix('.log')``."""
+    log = open(out.with_suffix('.log'), 'w')
+    proc = subprocess.Popen(PLANT + ['--out', str(out), *extra], env=env, stdout=log,
+                            stderr=subprocess.STDOUT, cwd=str(ROOT), start_new_session=True)
+    proc.log = log
+    return proc
+
+
+def stop_plant(proc):
+    """SIGINT the plant (it writes its record) and wait."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+    try:
+        code = proc.wait(20)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        code = proc.wait()
+    proc.log.close()
+    return code
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(150)
+def test_no_simulator_team_converges_on_external_plant_and_bag_metrics_match(tmp_path):
+    domain = next_domain_id()
+    env = make_ros_env(tmp_path / 'ros_log', domain)
+    out, record = tmp_path / 'out', tmp_path / 'plant.npz'
+    team = str(two_robot_file(tmp_path))
+    plant = start_plant(env, record, '--params-file', team)
+    try:
+        run = subprocess.run(CLI + ['run', '1', '--params-file', team, '--no-simulator',
+                                    '--duration', str(RUN_S),
+                                    '--output', str(out), '--domain-id', str(domain),
+                                    '--no-progress'],
+                             env=env, capture_output=True, text=True, timeout=120, cwd=ROOT)
+    finally:
+        plant_code = stop_plant(plant)
+        release_domain(domain)
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert plant_code == 0, record.with_suffix('.log').read_text()
+    ext = np.load(record)
+    scenario = Scenario.load(1, extra=[team])
+    rho, theta = scenario.formation()
+    assert list(ext['robots']) == scenario.robots == ['follower_1', 'follower_2']
+    stamps = ext['stamps_ns']
+    e_ext = formation_error(ext['poses'], rho, theta, leader_at(ext['references'], stamps))
+    norm = np.linalg.norm(e_ext, axis=2)
+    series, _info = read_series(out / 'bag')
+    bag_s = (series['stamp_ns'] - stamps[0]) * 1e-9   # the team ran while the bag recorded
+    assert bag_s[-1] > 10.0, f'the team ran only {bag_s[-1]:.1f} s'
+    # the team converges: every follower within 0.1 m of its slot over the last second
+    # before the bringup stopped the team (SIGINT to the leader and the followers at once)
+    end = ext['references'][:, 0].max()
+    last = (stamps > end - 1.5e9) & (stamps <= end - 0.5e9)
+    assert np.count_nonzero(last) > 25
+    assert np.all(norm[last] < 0.1), norm[last].max(axis=0)
+    assert np.all(norm[0] > 1.0)   # ... from well outside it (scenario 1's start)
+    # the bag the bringup recorded says the same as the plant's own record
+    metrics = json.loads((out / 'metrics.json').read_text())
+    index = np.searchsorted(stamps, series['stamp_ns'])
+    assert np.array_equal(stamps[index], series['stamp_ns'])   # every bag step is one of ours
+    sent = (stamps >= series['stamp_ns'][0]) & (stamps <= series['stamp_ns'][-1])
+    assert len(index) > 0.9 * np.count_nonzero(sent)   # best effort may lose a few
+    e_bag_steps = e_ext[index]
+    # the same float64 numbers (quaternion round trip ~1e-16): equal to rounding when the
+    # bag holds every step; a lost best-effort pose (the bag holds the previous one)
+    # moves an rms by far less than 1e-3 of it
+    tol = {'abs': 1e-6} if len(index) == np.count_nonzero(sent) else {'rel': 1e-3}
+    for i, follower in enumerate(metrics['followers']):
+        for j, key in enumerate(('rms_e1', 'rms_e2')):
+            ours = float(np.sqrt(np.mean(np.square(e_bag_steps[:, i, j]))))
+            assert follower[key] == pytest.approx(ours, **tol), \
+                (follower['name'], key)
