@@ -15,10 +15,23 @@ The trajectory is :func:`wmr_formation_ros.core.leader.build_leader` of the node
   Publishing one period ahead takes the leader off the critical path of a
   step: a follower already holds ``reference(t_{k+1})`` when pose ``k+1``
   arrives (it waits for a reference stamped at or after the pose).
+
+Team start (real time, ``autostart`` and ``wait_for_team``, the defaults): the leader
+holds its initial reference until every follower named in ``robots`` reports on
+``/diagnostics`` that it controls (state ``running`` or ``saturating``: it has poses
+and the reference, :mod:`wmr_formation_ros.ros.ready`), then starts, so the whole team
+sees the same first moving reference.  After ``ready_timeout`` an error names the
+followers still missing; the leader keeps holding (they may still come, or
+``~/start`` starts it by hand).  The leader's own status is on ``/diagnostics``
+(name ``virtual_leader``, about 1 Hz and on every change: ``holding`` /
+``running`` / ``paused``, ERROR after the time-out).
 """
 
+from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
+from rclpy.clock import Clock, ClockType
 from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
@@ -27,12 +40,19 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from .. import contract
 from ..core.leader import build_leader, LEADERS, Reference
 from ..core.timing import to_ns, to_s
+from ..diagnostics import DIAGNOSTICS_TOPIC, ERROR, OK
 from ..ros import qos
 from ..ros.conversions import reference_to_msg, time_to_ns
+from ..ros.graph_report import status_array
 from ..ros.parameters import BIG, ParameterSet, shipped_specs, Spec
+from ..ros.ready import Readiness, TeamReadiness
 from ..ros.runtime import FormationNode, main_for
 
 NAME = 'virtual_leader'
+DIAGNOSTICS_PERIOD_S = 1.0
+READY_TIMEOUT = 30.0   # s, default of ready_timeout
+# best effort matches every /diagnostics publisher; deep enough for a team's burst
+DIAGNOSTICS_SUB = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
 D, DA, S = Parameter.Type.DOUBLE, Parameter.Type.DOUBLE_ARRAY, Parameter.Type.STRING
 
 # Keys read by core.leader.build_leader for each leader type: (type, default, text).
@@ -82,8 +102,20 @@ def leader_specs():
                           ptype=Parameter.Type.BOOL, default=True, read_only=True),
         'lockstep': Spec('one reference per /clock tick at the clock time (needs use_sim_time)',
                          ptype=Parameter.Type.BOOL, default=False, read_only=True),
+        'wait_for_team': Spec('real time + autostart: hold the initial reference until every '
+                              'follower of robots reports ready on /diagnostics',
+                              ptype=Parameter.Type.BOOL, default=True, read_only=True),
+        'ready_timeout': Spec('s to wait for the team before an error names the followers '
+                              'still missing (the leader keeps holding)', ptype=D,
+                              default=READY_TIMEOUT, bounds=(0.0, BIG), read_only=True),
     })
     return specs
+
+
+def team_specs():
+    """Parameters of the team a waiting leader watches (``robots``, the scenario's ``/**``)."""
+    return {'robots': Spec('names of the followers (namespaces) the leader waits for',
+                           ptype=Parameter.Type.STRING_ARRAY, required=True, read_only=True)}
 
 
 def type_specs(kind):
@@ -123,17 +155,32 @@ class VirtualLeader(FormationNode):
         for service, callback in (('~/start', self._start), ('~/pause', self._pause),
                                   ('~/reset', self._reset)):
             self.create_service(Trigger, service, callback)
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.team = None              # TeamReadiness while an autostart waits for the team
+        self.timeout_reported = False
+        self.status = (OK, 'running' if self.lockstep else 'paused', '')
+        self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
         if self.lockstep:
             if not self.get_parameter('use_sim_time').value:
                 raise ValueError("parameter 'lockstep' requires use_sim_time:=true")
             self._drop_time_source_subscription()
             self.create_subscription(ClockMsg, contract.CLOCK.name, self._on_clock, qos.CLOCK_SUB)
         else:
-            if view['autostart']:
-                self.resume_ns = self._now()
+            if view['autostart'] and view['wait_for_team']:
+                robots = self.params.declare(team_specs())['robots']
+                self.team = TeamReadiness(robots, to_ns(view['ready_timeout']), self._now())
+                self.diag_sub = self.create_subscription(
+                    DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_diagnostics, DIAGNOSTICS_SUB)
+                self._set_status(OK, 'holding', f'waiting for {self.team.describe()}')
+            elif view['autostart']:
+                self._begin()
             self.create_timer(1.0 / view['rate'], self._on_timer)
-        self.get_logger().info(f"leader {view['leader.type']}, lockstep={self.lockstep}, "
-                               f'running={self.resume_ns is not None or self.lockstep}')
+        self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics, clock=self.steady)
+        self.get_logger().info(
+            f"leader {view['leader.type']}, lockstep={self.lockstep}, "
+            f'running={self.resume_ns is not None or self.lockstep}'
+            + (f', holding until {self.team.robots} report ready (ready_timeout '
+               f"{view['ready_timeout']} s)" if self.team is not None else ''))
 
     def _now(self):
         return self.get_clock().now().nanoseconds
@@ -155,8 +202,55 @@ class VirtualLeader(FormationNode):
             return self.offset_ns
         return self.offset_ns + max(0, now - self.resume_ns)
 
+    # -- team start ---------------------------------------------------------
+    def _on_diagnostics(self, msg):
+        if self.team is None:
+            return
+        for status in msg.status:
+            state = next((kv.value for kv in status.values if kv.key == 'state'), None)
+            self.team.observe(status.name, state)
+
+    def _check_team(self, now):
+        """Start once every follower is ready; report a time-out once."""
+        decision = self.team.decide(now)
+        if decision is Readiness.READY:
+            waited = to_s(now - self.team.start_ns)
+            self._begin(now)
+            self.get_logger().info(f'every follower is ready after {waited:.2f} s: starting')
+        elif decision is Readiness.TIMED_OUT and not self.timeout_reported:
+            self.timeout_reported = True
+            text = (f'followers not ready after ready_timeout '
+                    f'({to_s(self.team.timeout_ns):g} s): {self.team.describe()}; holding '
+                    'the initial reference (call ~/start to start anyway)')
+            self.get_logger().error(text)
+            self._set_status(ERROR, 'holding', text)
+        elif decision is Readiness.WAITING and self.status[2] != \
+                f'waiting for {self.team.describe()}':
+            self._set_status(OK, 'holding', f'waiting for {self.team.describe()}')
+
+    def _begin(self, now=None):
+        self.resume_ns = self._now() if now is None else now
+        self.team = None
+        self._set_status(OK, 'running', '')
+
+    def _set_status(self, level, state, detail):
+        changed = (level, state, detail) != self.status
+        self.status = (level, state, detail)
+        if changed:
+            self._publish_diagnostics()
+
+    def _publish_diagnostics(self):
+        level, state, detail = self.status
+        missing = self.team.missing if self.team is not None else []
+        self.diag_pub.publish(status_array(
+            self._now(), NAME, 'leader', level, f'{state}: {detail}' if detail else state,
+            (('state', state), ('leader_time', f'{to_s(self._leader_time(self._now())):.3f}'),
+             ('missing', ' '.join(missing)))))
+
     def _on_timer(self):
         now = self._now()
+        if self.team is not None:
+            self._check_team(now)
         ref = self.leader.reference(to_s(self._leader_time(now)))
         if self.resume_ns is None:
             ref = held(ref)
@@ -191,7 +285,10 @@ class VirtualLeader(FormationNode):
             return self._service(response, False, 'lockstep: the leader follows /clock')
         if self.resume_ns is not None:
             return self._service(response, True, 'already running')
-        self.resume_ns = self._now()
+        if self.team is not None:
+            self.get_logger().warning(f'started by ~/start before the team was ready: '
+                                      f'{self.team.describe()}')
+        self._begin()
         return self._service(response, True, f'started at t={to_s(self.offset_ns):.3f} s')
 
     def _pause(self, _request, response):
@@ -201,6 +298,7 @@ class VirtualLeader(FormationNode):
             return self._service(response, True, 'already paused')
         self.offset_ns = self._leader_time(self._now())
         self.resume_ns = None
+        self._set_status(OK, 'paused', '')
         return self._service(response, True, f'paused at t={to_s(self.offset_ns):.3f} s')
 
     def _reset(self, _request, response):
@@ -208,6 +306,8 @@ class VirtualLeader(FormationNode):
             return self._service(response, False, 'lockstep: the leader follows /clock')
         self.leader = build_leader(self.params.view)
         self.offset_ns, self.resume_ns = 0, None
+        self.team = None
+        self._set_status(OK, 'paused', '')
         return self._service(response, True, 'reset to t=0, paused (call ~/start)')
 
 

@@ -1,0 +1,90 @@
+"""
+What a node tells about its place in the ROS graph: generic diagnostics, QoS refusals.
+
+* :func:`status_array`: a one-status ``diagnostic_msgs/DiagnosticArray`` with
+  free key-values (the follower's own layout is :mod:`wmr_formation_ros.diagnostics`).
+* :class:`IncompatibleQoS`: subscription event callbacks that turn DDS's silent
+  refusal of a publisher (its offered QoS cannot serve the requested one) into one
+  error line naming the topic, the policy and what this node requests, and hand the
+  same text to the node for its ``/diagnostics``.
+"""
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.qos import DurabilityPolicy, qos_policy_name_from_kind, ReliabilityPolicy
+
+from .conversions import ns_to_time
+
+
+def status_array(stamp_ns, name, hardware_id, level, message, values=()):
+    """
+    Build a ``DiagnosticArray`` of one status.
+
+    Parameters
+    ----------
+    stamp_ns : int
+        ns, header stamp.
+    name, hardware_id, message : str
+        Fields of the ``DiagnosticStatus``.
+    level : int
+        ``OK`` (0), ``WARN`` (1) or ``ERROR`` (2).
+    values : iterable of (str, object)
+        Key-values; the values are converted with ``str``.
+
+    """
+    status = DiagnosticStatus(level=bytes([int(level)]), name=name, message=message,
+                              hardware_id=hardware_id,
+                              values=[KeyValue(key=k, value=str(v)) for k, v in values])
+    msg = DiagnosticArray(status=[status])
+    msg.header.stamp = ns_to_time(stamp_ns)
+    return msg
+
+
+def describe(profile):
+    """Short text of the reliability and durability of a QoS profile."""
+    reliability = 'reliable' if profile.reliability == ReliabilityPolicy.RELIABLE \
+        else 'best effort'
+    durability = 'transient local' if profile.durability == DurabilityPolicy.TRANSIENT_LOCAL \
+        else 'volatile'
+    return f'{reliability}, {durability}'
+
+
+class IncompatibleQoS:
+    """
+    Report publishers a subscription refuses because of their QoS.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        Logs the report (error level).
+    topic : str
+        The subscribed topic (for the text).
+    requested : rclpy.qos.QoSProfile
+        What the subscription requests.
+    why : str
+        Why this mode requests it (for the text).
+    on_report : callable(str)
+        Receives the text (the node puts it on ``/diagnostics``).
+
+    """
+
+    def __init__(self, node, topic, requested, why, on_report):
+        self.node, self.topic, self.requested = node, topic, requested
+        self.why, self.on_report = why, on_report
+        self.refused = 0       # publishers refused so far (DDS total count)
+        self.text = None       # the newest report
+
+    def callbacks(self):
+        """``event_callbacks`` argument of ``create_subscription``."""
+        return SubscriptionEventCallbacks(incompatible_qos=self._on_event)
+
+    def _on_event(self, info):
+        if info.total_count_change <= 0:
+            return
+        self.refused = int(info.total_count)
+        policy = qos_policy_name_from_kind(info.last_policy_kind)
+        self.text = (f'{self.topic}: refused {self.refused} publisher(s) with incompatible QoS '
+                     f'({policy}); this node requests {describe(self.requested)} '
+                     f'because {self.why}')
+        self.node.get_logger().error(self.text)
+        self.on_report(self.text)
