@@ -4,7 +4,7 @@ import json
 from pathlib import Path
 import re
 
-from wmr_formation_ros.bag import robot_topics
+from wmr_formation_ros.contract import robot_topics
 from wmr_formation_ros.core.config import load_parameter_files
 from wmr_formation_ros.diagnostics import INDEX, status_name
 from wmr_formation_ros.nodes.formation_visualizer import TOPIC as MARKERS

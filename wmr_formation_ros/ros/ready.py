@@ -12,9 +12,9 @@ and keeps holding; followers that become ready later still start the team).
 
 from enum import Enum
 
-from ..diagnostics import status_name
+from ..diagnostics import Mode, status_name
 
-READY_STATES = frozenset({'running', 'saturating'})
+READY_STATES = frozenset({Mode.RUNNING.value, Mode.SATURATING.value})
 
 
 class Readiness(Enum):
