@@ -107,7 +107,8 @@ class ExternalPlant:
             QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.TRANSIENT_LOCAL))
         self.references, self.stamps, self.poses, self.applied = [], [], [], []
-        self.zero_commands = 0   # voltage messages [0, 0] received after the first pose
+        self.moving = [False] * n   # a robot has had a non-zero command
+        self.zero_ns = []           # (robot index, node clock) of [0, 0] commands after that
         self.held = None         # a pose message kept back to be sent after the next one
         self.t0 = self.last = None
         self.node.create_timer(1.0 / args.rate, self._tick)
@@ -119,8 +120,10 @@ class ExternalPlant:
             return
         self.u[i] = data
         self.last_command[i] = time.monotonic()
-        if self.stamps and not np.any(data):
-            self.zero_commands += 1
+        if np.any(data):
+            self.moving[i] = True
+        elif self.moving[i]:
+            self.zero_ns.append((i, self.node.get_clock().now().nanoseconds))
 
     def _on_reference(self, msg):
         point = msg.points[0]
@@ -185,7 +188,7 @@ class ExternalPlant:
                  poses=np.array(self.poses).reshape(-1, len(self.robots), 3),
                  references=np.array(self.references, dtype=float).reshape(-1, 7),
                  applied=np.array(self.applied).reshape(-1, len(self.robots), 2),
-                 zero_commands=self.zero_commands)
+                 zero_ns=np.array(self.zero_ns, dtype=np.int64).reshape(-1, 2))
 
 
 def main(argv=None):

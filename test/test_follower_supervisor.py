@@ -92,19 +92,12 @@ def test_reference_is_extrapolated_to_the_pose_stamp(f):
 @pytest.mark.parametrize('case, expected', [
     ({'frame': 'odom'}, "pose frame 'odom' is not 'world'"),
     ({'error': 'pose: non-finite value [nan, 0.0, 0.0]'}, 'non-finite'),
-    ('repeat', 'repeats'),
-    ('backwards', 'goes backwards'),
     ('future', 'in the future'),
 ])
 def test_untrusted_poses_are_answered_with_zero_and_recovered_from(f, case, expected):
-    last = f.sup.prev_stamp
     f.now += PERIOD
     f.ref(f.now - 2 * MS)
-    if case == 'repeat':
-        d = f.pose(stamp=last)
-    elif case == 'backwards':
-        d = f.pose(stamp=last - 10 * MS)
-    elif case == 'future':
+    if case == 'future':
         d = f.pose(stamp=f.now + 300 * MS)
     else:
         d = f.pose(**case)
@@ -115,6 +108,36 @@ def test_untrusted_poses_are_answered_with_zero_and_recovered_from(f, case, expe
     assert good.action is Action.CONTROL and not good.restart_observer
     assert f.sup.mode is Mode.RUNNING
     assert any('resumed control after fail-safe' in text for _l, text in f.sup.take_logs())
+
+
+@pytest.mark.parametrize('offset, kind', [(0, 'repeated'), (-10 * MS, 'out_of_order')])
+def test_repeated_and_reordered_poses_are_dropped_silently_and_counted(f, offset, kind):
+    last = f.sup.prev_stamp
+    f.now += PERIOD
+    f.ref(f.now - 2 * MS)
+    f.sup.take_logs()
+    d = f.pose(stamp=last + offset)
+    assert d.action is Action.IGNORE   # no output: the wheels keep the last command
+    assert f.sup.dropped == {'repeated': 0, 'out_of_order': 0, kind: 1}
+    assert f.sup.mode is Mode.RUNNING and f.sup.take_logs() == []
+    good = f.step()   # the stream goes on as if the dropped pose had not come
+    assert good.action is Action.CONTROL and not good.restart_observer
+
+
+def test_a_source_that_only_repeats_itself_times_out():
+    c = Clock(limits=SafetyLimits(500 * MS, 2000 * MS, 250 * MS, PERIOD))
+    for _ in range(3):
+        c.step()
+    frozen = c.sup.prev_stamp
+    zeros = 0
+    for _ in range(60):   # 1.2 s of the same pose again and again
+        c.now += PERIOD
+        c.ref(c.now)
+        assert c.pose(stamp=frozen).action is Action.IGNORE
+        zeros += c.sup.watchdog(c.now, c.now).publish_zero
+    assert c.sup.mode is Mode.FAILSAFE and 'pose timeout' in c.sup.message
+    assert zeros > 20   # the watchdog keeps the wheels at zero at the control rate
+    assert c.sup.dropped['repeated'] == 60
 
 
 def test_a_burst_of_rejections_is_logged_once(f):
@@ -218,7 +241,7 @@ def test_restarted_source_is_accepted_after_a_silence():
     last = c.sup.prev_stamp
     c.now += PERIOD
     c.ref(c.now)
-    assert 'backwards' in c.pose(stamp=last - 10 * MS).reason
+    assert c.pose(stamp=last - 10 * MS).action is Action.IGNORE   # dropped while it runs
     c.now += 600 * MS
     c.sup.watchdog(c.now, c.now)   # no accepted pose for 0.6 s: forget the time line
     c.ref(c.now)

@@ -74,3 +74,28 @@ def test_foxglove_layout_reads_the_topic_contract():
                                          for c in diagnostics)
     detail = next(c for i, c in panels.items() if i.startswith('DiagnosticStatusPanel!'))
     assert detail['selectedName'] == status_name(detail['selectedHardwareId'])
+
+
+def _qos_text(q):
+    return (f'{"reliable" if q.reliable else "best effort"}, '
+            f'{"transient local" if q.transient_local else "volatile"}')
+
+
+def test_hardware_doc_qos_table_is_the_contract():
+    from wmr_formation_ros import contract
+    text = (ROOT / 'docs' / 'hardware.md').read_text()
+    table = text.split('## QoS: offered / requested', 1)[1].split('\n## ', 1)[0]
+    rows = [[c.strip() for c in line.strip().strip('|').split('|')]
+            for line in table.splitlines() if line.startswith('| `')]
+    topics = {'/leader/reference': contract.REFERENCE, '/<r>/pose': contract.POSE,
+              '/<r>/wheel_voltages': contract.WHEEL_VOLTAGES, '/clock': contract.CLOCK,
+              '/diagnostics': contract.DIAGNOSTICS, '/<r>/ground_truth': contract.GROUND_TRUTH}
+    assert sorted(row[0].strip('`') for row in rows) == sorted(topics)
+    for name, _by, offered, _readers, realtime, lockstep in rows:
+        topic = topics[name.strip('`')]
+        assert offered == _qos_text(topic.qos), name
+        assert realtime == _qos_text(contract.requested(topic, False).qos), name
+        assert lockstep == _qos_text(contract.requested(topic, True).qos), name
+    # best effort + volatile is what every publisher can serve
+    assert contract.requested(contract.REFERENCE).accepts_any
+    assert not contract.requested(contract.REFERENCE, lockstep=True).accepts_any

@@ -19,6 +19,7 @@ ROOT = Path(__file__).resolve().parents[1]
 CLI = [sys.executable, '-m', 'wmr_formation_ros.cli']
 PLANT = [sys.executable, str(ROOT / 'test' / 'external_plant.py')]
 RUN_S = 16.0   # s of wall clock the bringup runs once the leader is up
+TRACKING_TOL = 0.05   # m on the rms error norm: two real-time runs differ by their jitter
 TWO_ROBOTS = {'/**': {'ros__parameters': {'robots': ['follower_1', 'follower_2']}}}
 
 
@@ -50,14 +51,13 @@ def stop_plant(proc):
     return code
 
 
-@pytest.mark.ros
-@pytest.mark.timeout(150)
-def test_no_simulator_team_converges_on_external_plant_and_bag_metrics_match(tmp_path):
+def run_team(tmp_path, *plant_args):
+    """``run 1 --no-simulator`` (two robots) against the external plant; return the results."""
     domain = next_domain_id()
     env = make_ros_env(tmp_path / 'ros_log', domain)
     out, record = tmp_path / 'out', tmp_path / 'plant.npz'
     team = str(two_robot_file(tmp_path))
-    plant = start_plant(env, record, '--params-file', team)
+    plant = start_plant(env, record, '--params-file', team, *plant_args)
     try:
         run = subprocess.run(CLI + ['run', '1', '--params-file', team, '--no-simulator',
                                     '--duration', str(RUN_S),
@@ -69,23 +69,50 @@ def test_no_simulator_team_converges_on_external_plant_and_bag_metrics_match(tmp
         release_domain(domain)
     assert run.returncode == 0, run.stdout + run.stderr
     assert plant_code == 0, record.with_suffix('.log').read_text()
-    ext = np.load(record)
+    ext = dict(np.load(record))
     scenario = Scenario.load(1, extra=[team])
     rho, theta = scenario.formation()
     assert list(ext['robots']) == scenario.robots == ['follower_1', 'follower_2']
     stamps = ext['stamps_ns']
-    e_ext = formation_error(ext['poses'], rho, theta, leader_at(ext['references'], stamps))
-    norm = np.linalg.norm(e_ext, axis=2)
+    e = formation_error(ext['poses'], rho, theta, leader_at(ext['references'], stamps))
+    # the bringup stops the leader and the followers at once (SIGINT): the team ran
+    # until the last reference
+    end = ext['references'][:, 0].max()
+    return {'ext': ext, 'e': e, 'norm': np.linalg.norm(e, axis=2), 'stamps': stamps,
+            'end': end, 'out': out}
+
+
+def converged(result):
+    """Return whether every follower is within 0.1 m of its slot in the last second."""
+    stamps, end = result['stamps'], result['end']
+    last = (stamps > end - 1.5e9) & (stamps <= end - 0.5e9)
+    assert np.count_nonzero(last) > 25
+    return np.all(result['norm'][last] < 0.1), result['norm'][last].max(axis=0)
+
+
+def tracking(result):
+    """Return the rms formation error norm per follower from 6 s after the start to the stop."""
+    stamps, end = result['stamps'], result['end']
+    window = (stamps > stamps[0] + 6e9) & (stamps <= end - 0.5e9)
+    return np.sqrt(np.mean(np.square(result['norm'][window]), axis=0))
+
+
+@pytest.fixture(scope='module')
+def clean_run(tmp_path_factory):
+    return run_team(tmp_path_factory.mktemp('clean'))
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(150)
+def test_no_simulator_team_converges_on_external_plant_and_bag_metrics_match(clean_run):
+    result = clean_run
+    e_ext, stamps, out = result['e'], result['stamps'], result['out']
     series, _info = read_series(out / 'bag')
     bag_s = (series['stamp_ns'] - stamps[0]) * 1e-9   # the team ran while the bag recorded
     assert bag_s[-1] > 10.0, f'the team ran only {bag_s[-1]:.1f} s'
-    # the team converges: every follower within 0.1 m of its slot over the last second
-    # before the bringup stopped the team (SIGINT to the leader and the followers at once)
-    end = ext['references'][:, 0].max()
-    last = (stamps > end - 1.5e9) & (stamps <= end - 0.5e9)
-    assert np.count_nonzero(last) > 25
-    assert np.all(norm[last] < 0.1), norm[last].max(axis=0)
-    assert np.all(norm[0] > 1.0)   # ... from well outside it (scenario 1's start)
+    ok, worst = converged(result)
+    assert ok, worst
+    assert np.all(result['norm'][0] > 1.0)   # ... from well outside it (scenario 1's start)
     # the bag the bringup recorded says the same as the plant's own record
     metrics = json.loads((out / 'metrics.json').read_text())
     index = np.searchsorted(stamps, series['stamp_ns'])
@@ -100,5 +127,19 @@ def test_no_simulator_team_converges_on_external_plant_and_bag_metrics_match(tmp
     for i, follower in enumerate(metrics['followers']):
         for j, key in enumerate(('rms_e1', 'rms_e2')):
             ours = float(np.sqrt(np.mean(np.square(e_bag_steps[:, i, j]))))
-            assert follower[key] == pytest.approx(ours, **tol), \
-                (follower['name'], key)
+            assert follower[key] == pytest.approx(ours, **tol), (follower['name'], key)
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(150)
+def test_repeated_and_swapped_poses_give_no_zero_volts_and_the_same_tracking(clean_run,
+                                                                             tmp_path):
+    # 5 % of the poses sent twice, 5 % exchanged with the next one (best effort, mocap)
+    result = run_team(tmp_path, '--repeat', '0.05', '--swap', '0.05', '--seed', '3')
+    zero = result['ext']['zero_ns']
+    while_running = zero[zero[:, 1] < result['end'] - 200_000_000]
+    assert len(while_running) == 0, while_running   # not one zero-voltage pulse
+    ok, worst = converged(result)
+    assert ok, worst
+    clean, disturbed = tracking(clean_run), tracking(result)
+    assert np.all(disturbed < clean + TRACKING_TOL), (clean, disturbed)

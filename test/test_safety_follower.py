@@ -164,8 +164,6 @@ def test_bad_poses_fail_safe_and_recover(follower):
         'nan quaternion (lost body)': lambda: _set_quaternion(d.pose_msg(), nan, nan, nan, nan),
         'non-unit quaternion': lambda: _set_quaternion(d.pose_msg(), 0.0, 0.0, 0.0, 1.2),
         'wrong frame': lambda: d.pose_msg(frame='odom'),
-        'repeated stamp': lambda: d.pose_msg(stamp=d.last_stamp),
-        'stamp backwards': lambda: d.pose_msg(stamp=d.last_stamp - 10_000_000),
         'stamp in the future': lambda: d.pose_msg(stamp=d.now_ns() + 5_000_000_000),
         'implausible position': lambda: pose_to_msg(np.array([1e300, 0.0, 0.0]), d.now_ns(),
                                                     'world'),
@@ -183,6 +181,25 @@ def test_bad_poses_fail_safe_and_recover(follower):
         d.probe.spin_for(0.05)
         assert d.diagnostics[-1].level in (bytes([OK]), bytes([WARN])), name
     assert proc.poll() is None
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_repeated_and_reordered_poses_are_dropped_without_output_and_counted(follower):
+    _proc, d = follower
+    assert_controlled(d.good())
+    volts = len(d.voltages)
+    for msg in (d.pose_msg(stamp=d.last_stamp), d.pose_msg(stamp=d.last_stamp - 10_000_000),
+                d.pose_msg(stamp=d.last_stamp)):
+        d.pose_pub.publish(msg)
+    d.probe.spin_for(0.3)
+    assert len(d.voltages) == volts   # no answer at all, in particular no zero volts
+    row = d.good()
+    assert_controlled(row)
+    d.probe.spin_for(1.2)   # the periodic diagnostics
+    values = {kv.key: kv.value for kv in d.diagnostics[-1].values}
+    assert int(values['poses_repeated']) >= 2 and int(values['poses_out_of_order']) >= 1
+    assert d.diagnostics[-1].level in (bytes([OK]), bytes([WARN]))
 
 
 @pytest.mark.ros

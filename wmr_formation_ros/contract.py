@@ -14,8 +14,11 @@ reference, ``/clock`` and ``/diagnostics`` are global.  QoS:
   a subscriber that matches late still receives the newest samples, which removes
   the start-up race of a lockstep run.  Their publishers keep 10 samples so that a
   briefly lagging reliable reader (a recorder) loses none (with depth 1 the writer
-  overwrites unacknowledged samples).  A publisher of ``/leader/reference`` must
-  therefore offer transient local.
+  overwrites unacknowledged samples).
+
+That is what the nodes *offer*.  What they *request* (:func:`requested`) is as little
+as each mode allows, best effort + volatile where possible, so that a lab's own
+publishers match (docs/hardware.md, "QoS: offered / requested").
 """
 
 from dataclasses import dataclass
@@ -103,3 +106,60 @@ def topic_of(name):
     if topic is None or not topic.per_robot:
         raise KeyError(f'{name} is not a topic of the contract')
     return topic
+
+
+# -- what the nodes request ---------------------------------------------------
+# A subscription matches a publisher that offers at least what it requests
+# (reliable >= best effort, transient local >= volatile).  Requesting best effort +
+# volatile therefore matches every publisher a lab may have: a planner's default
+# (reliable, volatile), a latched leader, a sensor-data mocap.  A mode that needs more
+# requests it, says so at start-up and reports every publisher it refuses
+# (:class:`wmr_formation_ros.ros.graph_report.IncompatibleQoS`).
+ANY_PUBLISHER = QoS(depth=10, reliable=False)
+
+
+@dataclass(frozen=True)
+class Request:
+    """What a node's subscription requests on a topic (:attr:`qos`) and :attr:`why`."""
+
+    topic: Topic
+    qos: QoS
+    why: str
+
+    @property
+    def accepts_any(self):
+        """Whether every publisher matches (best effort, volatile)."""
+        return not self.qos.reliable and not self.qos.transient_local
+
+
+_REQUESTS = {
+    # (topic name, lockstep) -> (QoS, why)
+    (POSE.name, False): (SENSOR_DATA, 'the newest pose matters'),
+    (POSE.name, True): (SENSOR_DATA, 'the simulator re-sends a lost pose'),
+    (REFERENCE.name, False): (ANY_PUBLISHER, 'the reference streams at the leader rate and '
+                              'the next sample replaces a lost one (extrapolation)'),
+    (REFERENCE.name, True): (LATCHED, 'lockstep waits for the reference of every step, and '
+                             'the first one is published before every follower matched the '
+                             'leader (it must be latched and none may be lost)'),
+    (CLOCK.name, False): (ANY_PUBLISHER, "rclpy's own time source requests best effort too"),
+    (CLOCK.name, True): (RELIABLE, 'lockstep: a lost /clock tick would stall the step'),
+    (WHEEL_VOLTAGES.name, False): (ANY_PUBLISHER, 'the newest command is held (zero-order '
+                                   'hold) and a command time-out brakes'),
+    (WHEEL_VOLTAGES.name, True): (RELIABLE, 'lockstep waits for one command per robot '
+                                  'and step'),
+    (GROUND_TRUTH.name, False): (ANY_PUBLISHER, 'only displayed'),
+    (DIAGNOSTICS.name, False): (QoS(depth=100, reliable=False),
+                                'the leader reads the states of a whole team'),
+}
+
+
+def requested(topic, lockstep=False):
+    """
+    Return the :class:`Request` of a node's subscription to ``topic`` (a :class:`Topic`).
+
+    ``lockstep`` selects the lockstep simulation's request where it differs; a topic
+    without a lockstep entry requests what it requests in real time.
+    """
+    key = (topic.name, bool(lockstep))
+    qos, why = _REQUESTS.get(key) or _REQUESTS[(topic.name, False)]
+    return Request(topic, qos, why)

@@ -2,8 +2,11 @@
 Follower controller node: pose + leader reference in, wheel voltages out.
 
 One instance per robot, in the robot's namespace (``-r __ns:=/follower_1``).
-Subscribes ``pose`` (PoseStamped, sensor-data QoS) and ``/leader/reference``
-(MultiDOFJointTrajectory, reliable transient local); publishes ``wheel_voltages``
+Subscribes ``pose`` (``pose_type``: PoseStamped by default, or the pose of an Odometry or a
+PoseWithCovarianceStamped) and ``/leader/reference`` (MultiDOFJointTrajectory),
+requesting best effort + volatile so that every publisher matches (lockstep: a
+reliable, transient-local reference; refused publishers are reported on
+``/diagnostics``, :func:`wmr_formation_ros.contract.requested`); publishes ``wheel_voltages``
 (Float64MultiArray ``[u_right, u_left]``, reliable) once per accepted or rejected
 pose, ``controller_state`` and ``/diagnostics`` (:mod:`wmr_formation_ros.diagnostics`);
 the contract is :mod:`wmr_formation_ros.contract`.
@@ -34,7 +37,6 @@ from dataclasses import dataclass, replace
 import traceback
 
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseStamped
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
@@ -47,20 +49,23 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from .. import contract
 from ..core.controllers import build_controller
 from ..core.timing import to_s
-from ..diagnostics import failsafe_state, pack_state, status_name, unpack_state
+from ..diagnostics import failsafe_state, pack_state, status_name, unpack_state, WARN
 from ..ros import qos
 from ..ros import validation as check
 from ..ros.controller_state import reinitialize, transfer_state
-from ..ros.conversions import (diagnostic_msg, msg_to_pose, msg_to_reference, time_to_ns,
-                               voltages_to_msg)
+from ..ros.conversions import (diagnostic_msg, msg_to_pose, msg_to_reference, pose_message,
+                               POSE_TYPES, time_to_ns, voltages_to_msg)
+from ..ros.graph_report import QoSReports
 from ..ros.parameters import BIG, ParameterSet, shipped_specs, Spec
+from ..ros.pose_age import PoseAges
 from ..ros.runtime import error_message, FormationNode, main_for
 from ..ros.supervisor import (Action, changes_formation, FollowerSupervisor, FormationPlan,
                               needs_rebuild, SafetyLimits)
 
 NAME = 'follower_controller'
 DIAGNOSTICS_PERIOD_S = 1.0
-D, B = Parameter.Type.DOUBLE, Parameter.Type.BOOL
+D, B, S = Parameter.Type.DOUBLE, Parameter.Type.BOOL, Parameter.Type.STRING
+MAX_POSE_AGE = 0.1   # s, default of max_pose_age
 
 
 def follower_specs():
@@ -105,6 +110,13 @@ def follower_specs():
         'hardware_voltage_limit': Spec('V, what the motor drivers accept; voltage_limit <= it',
                                        ptype=D, default=check.HARDWARE_VOLTAGE_LIMIT,
                                        read_only=True, bounds=_upto('hardware_voltage_limit')),
+        'pose_type': Spec('message type of the pose input: ' + ' | '.join(POSE_TYPES)
+                          + ' (Odometry and PoseWithCovarianceStamped: their pose is used)',
+                          ptype=S, default=POSE_TYPES[0], read_only=True,
+                          constraints='one of: ' + ', '.join(POSE_TYPES)),
+        'max_pose_age': Spec('s: warn on /diagnostics when the median |age| (node clock minus '
+                             'stamp) of the poses of the last second exceeds this',
+                             ptype=D, default=MAX_POSE_AGE, bounds=(0.0, BIG)),
         'allow_condition_55_violation': Spec(
             'run gains that violate condition (55) with a warning instead of refusing them',
             ptype=B, default=False),
@@ -154,6 +166,9 @@ class FollowerController(FormationNode):
                                       view['world_frame'], view['lockstep'], self._now(),
                                       armed=view['arm_on_start'])
         self.quaternion_tolerance = float(view['quaternion_tolerance'])
+        pose_class, self.to_pose_stamped = pose_message(view['pose_type'])
+        self.ages = PoseAges()
+        self.age_warned = False
         self._pending_change = None
         self.last_values = {}
         self.pub = self.create_publisher(Float64MultiArray, contract.WHEEL_VOLTAGES.name,
@@ -163,11 +178,17 @@ class FollowerController(FormationNode):
         self.diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS.name,
                                               qos.DIAGNOSTICS)
         guard = self._guarded
+        self.qos_reports = QoSReports(self, f'{status_name(self.robot)}: QoS', self.robot,
+                                      self._publish_diagnostics)
+        lockstep = self.sup.lockstep
         self.ref_sub = self.create_subscription(
             MultiDOFJointTrajectory, contract.REFERENCE.name,
-            guard(self._on_reference, 'the reference callback'), qos.REFERENCE_SUB)
-        self.create_subscription(PoseStamped, contract.POSE.name,
-                                 guard(self._on_pose, 'the pose callback'), qos.POSE)
+            guard(self._on_reference, 'the reference callback'),
+            **self.qos_reports.subscription_kwargs(contract.requested(contract.REFERENCE,
+                                                                      lockstep)))
+        self.create_subscription(
+            pose_class, contract.POSE.name, guard(self._on_pose, 'the pose callback'),
+            **self.qos_reports.subscription_kwargs(contract.requested(contract.POSE, lockstep)))
         self.add_on_set_parameters_callback(guard(
             self._validate, 'the parameter check',
             lambda exc: SetParametersResult(successful=False, reason=f'internal error: {exc}')))
@@ -299,7 +320,9 @@ class FollowerController(FormationNode):
         self._act(self.sup.on_reference(stamp, frame, ref, self._now(), self._steady(), error))
 
     def _on_pose(self, msg):
+        msg = self.to_pose_stamped(msg)
         stamp = time_to_ns(msg.header.stamp)
+        self.ages.add(self._now(), stamp)
         try:
             stamp, frame, pose = msg_to_pose(msg, self.quaternion_tolerance)
             error = None
@@ -378,11 +401,30 @@ class FollowerController(FormationNode):
         self._publish_diagnostics()
 
     def _publish_diagnostics(self):
-        mode = self.sup.mode
-        self.diag_pub.publish(diagnostic_msg(
-            self._now(), status_name(self.robot), self.robot, mode.level, self.sup.message,
-            mode.value, self.last_values if mode.reports_values else {},
-            (('armed', str(self.sup.armed).lower()), ('ready', str(self.sup.ready).lower()))))
+        mode, now = self.sup.mode, self._now()
+        level, message = mode.level, self.sup.message
+        aged = self.ages.warning(now, int(self.params.view['max_pose_age'] * 1e9))
+        if aged is not None:
+            level, message = max(level, WARN), f'{message}; {aged}'
+        if (aged is not None) != self.age_warned:   # log when it starts and when it ends
+            self.age_warned = aged is not None
+            if aged is not None:
+                self.get_logger().warning(aged)
+            else:
+                self.get_logger().info('pose age back within max_pose_age')
+        ages = self.ages.summary(now)
+        msg = diagnostic_msg(
+            now, status_name(self.robot), self.robot, level, message, mode.value,
+            self.last_values if mode.reports_values else {},
+            (('armed', str(self.sup.armed).lower()), ('ready', str(self.sup.ready).lower()),
+             ('poses_repeated', str(self.sup.dropped['repeated'])),
+             ('poses_out_of_order', str(self.sup.dropped['out_of_order'])),
+             ('pose_age_p50_ms', 'nan' if ages is None else f'{ages[0] / 1e6:.3f}'),
+             ('pose_age_max_ms', 'nan' if ages is None else f'{ages[1] / 1e6:.3f}')))
+        refused = self.qos_reports.status()
+        if refused is not None:
+            msg.status.append(refused)
+        self.diag_pub.publish(msg)
 
     def on_exit(self):
         """Stop the robot: publish zero voltages and wait briefly for delivery."""

@@ -113,12 +113,13 @@ class FormationVisualizer(FormationNode):
             if view['source'] == 'ground_truth':
                 self.create_subscription(Odometry, contract.GROUND_TRUTH.of(robot),
                                          lambda m, i=i: self._on_odometry(i, m),
-                                         qos.GROUND_TRUTH)
+                                         qos.requested(contract.GROUND_TRUTH))
             else:
                 self.create_subscription(PoseStamped, contract.POSE.of(robot),
-                                         lambda m, i=i: self._on_pose(i, m), qos.POSE)
+                                         lambda m, i=i: self._on_pose(i, m),
+                                         qos.requested(contract.POSE))
         self.create_subscription(MultiDOFJointTrajectory, contract.REFERENCE.name,
-                                 self._on_reference, qos.REFERENCE_SUB)
+                                 self._on_reference, qos.requested(contract.REFERENCE))
         self.pub = self.create_publisher(MarkerArray, TOPIC, qos.MARKERS)
         self.create_timer(1.0 / view['rate'], self.publish,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))

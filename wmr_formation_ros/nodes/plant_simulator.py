@@ -37,6 +37,7 @@ after every robot answered once (discovery is over).
 import json
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 import numpy as np
@@ -50,9 +51,11 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from .. import contract
 from ..core.simulation import World
 from ..core.timing import step_seconds, to_ns, to_s
+from ..diagnostics import ERROR
 from ..ros import qos
 from ..ros.conversions import (clock_msg, msg_to_reference, msg_to_voltages, odometry_msg,
                                pose_to_msg)
+from ..ros.graph_report import QoSReports, status_array
 from ..ros.parameters import BIG, ParameterSet, shipped_specs, Spec
 from ..ros.record import Recorder
 from ..ros.runtime import FormationNode, main_for
@@ -147,13 +150,25 @@ class PlantSimulator(FormationNode):
             for r in self.robots]
         self.truth_pubs = [self.create_publisher(Odometry, f'{r}/{contract.GROUND_TRUTH.name}',
                                                  qos.GROUND_TRUTH) for r in self.robots]
+        # best effort + volatile in real time (every publisher matches); lockstep needs
+        # reliable commands (contract.requested) and reports the publishers it refuses
+        self.diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS.name,
+                                              qos.DIAGNOSTICS)
+        self.qos_reports = QoSReports(self, f'{NAME}: QoS', NAME, self._publish_diagnostics)
+        lockstep = view['mode'] == 'lockstep'
+        commands = contract.requested(contract.WHEEL_VOLTAGES, lockstep)
         self.voltage_subs = [
-            self.create_subscription(Float64MultiArray, f'{r}/{contract.WHEEL_VOLTAGES.name}',
-                                     lambda msg, i=i: self._on_voltages(i, msg), qos.VOLTAGES)
+            self.create_subscription(
+                Float64MultiArray, f'{r}/{contract.WHEEL_VOLTAGES.name}',
+                lambda msg, i=i: self._on_voltages(i, msg),
+                **self.qos_reports.subscription_kwargs(commands,
+                                                       f'{r}/{contract.WHEEL_VOLTAGES.name}'))
             for i, r in enumerate(self.robots)]
         if self.recorder is not None:
-            self.create_subscription(MultiDOFJointTrajectory, contract.REFERENCE.name,
-                                     self._on_reference, qos.REFERENCE_SUB)
+            self.create_subscription(
+                MultiDOFJointTrajectory, contract.REFERENCE.name, self._on_reference,
+                **self.qos_reports.subscription_kwargs(contract.requested(contract.REFERENCE,
+                                                                          lockstep)))
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.stats = _LoopStats(n, view['stats_skip']) \
             if view['stats_path'] and self.mode == 'realtime' else None
@@ -172,7 +187,16 @@ class PlantSimulator(FormationNode):
             self.t0_ns = None
             self.last_ns = None
             self.create_timer(1.0 / view['rate'], self._on_realtime_tick)
+        self.create_timer(1.0, self._publish_diagnostics, clock=self.steady)
         self.get_logger().info(f'{self.mode} simulation of {self.robots}')
+
+    def _publish_diagnostics(self):
+        """Publish the QoS refusals on ``/diagnostics`` (the simulator reports nothing else)."""
+        refused = self.qos_reports.status()
+        if refused is not None:
+            msg = status_array(self.get_clock().now().nanoseconds, refused.name,
+                               refused.hardware_id, ERROR, refused.message)
+            self.diag_pub.publish(msg)
 
     # -- inputs -------------------------------------------------------------
     def _on_voltages(self, i, msg):

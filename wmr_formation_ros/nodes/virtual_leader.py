@@ -31,7 +31,6 @@ from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
@@ -43,7 +42,7 @@ from ..core.timing import to_ns, to_s
 from ..diagnostics import DIAGNOSTICS_TOPIC, ERROR, OK
 from ..ros import qos
 from ..ros.conversions import reference_to_msg, time_to_ns
-from ..ros.graph_report import status_array
+from ..ros.graph_report import QoSReports, status_array
 from ..ros.parameters import BIG, ParameterSet, shipped_specs, Spec
 from ..ros.ready import Readiness, TeamReadiness
 from ..ros.runtime import FormationNode, main_for
@@ -51,8 +50,6 @@ from ..ros.runtime import FormationNode, main_for
 NAME = 'virtual_leader'
 DIAGNOSTICS_PERIOD_S = 1.0
 READY_TIMEOUT = 30.0   # s, default of ready_timeout
-# best effort matches every /diagnostics publisher; deep enough for a team's burst
-DIAGNOSTICS_SUB = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
 D, DA, S = Parameter.Type.DOUBLE, Parameter.Type.DOUBLE_ARRAY, Parameter.Type.STRING
 
 # Keys read by core.leader.build_leader for each leader type: (type, default, text).
@@ -159,18 +156,23 @@ class VirtualLeader(FormationNode):
         self.team = None              # TeamReadiness while an autostart waits for the team
         self.timeout_reported = False
         self.status = (OK, 'running' if self.lockstep else 'paused', '')
-        self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
+        self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
+                                              qos.DIAGNOSTICS)
+        self.qos_reports = QoSReports(self, f'{NAME}: QoS', 'leader', self._publish_diagnostics)
         if self.lockstep:
             if not self.get_parameter('use_sim_time').value:
                 raise ValueError("parameter 'lockstep' requires use_sim_time:=true")
             self._drop_time_source_subscription()
-            self.create_subscription(ClockMsg, contract.CLOCK.name, self._on_clock, qos.CLOCK_SUB)
+            self.create_subscription(
+                ClockMsg, contract.CLOCK.name, self._on_clock,
+                **self.qos_reports.subscription_kwargs(contract.requested(contract.CLOCK, True)))
         else:
             if view['autostart'] and view['wait_for_team']:
                 robots = self.params.declare(team_specs())['robots']
                 self.team = TeamReadiness(robots, to_ns(view['ready_timeout']), self._now())
                 self.diag_sub = self.create_subscription(
-                    DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_diagnostics, DIAGNOSTICS_SUB)
+                    DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_diagnostics,
+                    qos.requested(contract.DIAGNOSTICS))
                 self._set_status(OK, 'holding', f'waiting for {self.team.describe()}')
             elif view['autostart']:
                 self._begin()
@@ -242,10 +244,14 @@ class VirtualLeader(FormationNode):
     def _publish_diagnostics(self):
         level, state, detail = self.status
         missing = self.team.missing if self.team is not None else []
-        self.diag_pub.publish(status_array(
+        msg = status_array(
             self._now(), NAME, 'leader', level, f'{state}: {detail}' if detail else state,
             (('state', state), ('leader_time', f'{to_s(self._leader_time(self._now())):.3f}'),
-             ('missing', ' '.join(missing)))))
+             ('missing', ' '.join(missing))))
+        refused = self.qos_reports.status()
+        if refused is not None:
+            msg.status.append(refused)
+        self.diag_pub.publish(msg)
 
     def _on_timer(self):
         now = self._now()

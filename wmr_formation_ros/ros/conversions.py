@@ -10,7 +10,7 @@ import math
 
 from builtin_interfaces.msg import Duration, Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import PoseStamped, Transform, Twist
+from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped, Transform, Twist
 from nav_msgs.msg import Odometry
 import numpy as np
 from rosgraph_msgs.msg import Clock
@@ -109,6 +109,36 @@ def msg_to_pose(msg, quaternion_tolerance=QUATERNION_TOLERANCE):
         raise ValueError('pose position: non-finite z')
     pose[2] = _yaw(msg.pose.orientation, 'pose', quaternion_tolerance)
     return time_to_ns(msg.header.stamp), msg.header.frame_id, pose
+
+
+POSE_TYPES = ('geometry_msgs/msg/PoseStamped', 'nav_msgs/msg/Odometry',
+              'geometry_msgs/msg/PoseWithCovarianceStamped')
+
+
+def pose_message(pose_type):
+    """
+    Return ``(message class, to_pose_stamped)`` of a follower's ``pose_type``.
+
+    ``to_pose_stamped`` turns a received message into a ``PoseStamped`` (same header and
+    pose; an ``Odometry``'s twist and a covariance are not used); ValueError naming the
+    parameter for another type.
+    """
+    if pose_type == POSE_TYPES[0]:
+        return PoseStamped, _same
+    if pose_type == POSE_TYPES[1]:
+        return Odometry, _pose_of_stamped_covariance
+    if pose_type == POSE_TYPES[2]:
+        return PoseWithCovarianceStamped, _pose_of_stamped_covariance
+    raise ValueError(f"parameter 'pose_type' must be one of {', '.join(POSE_TYPES)}, "
+                     f'not {pose_type!r}')
+
+
+def _same(msg):
+    return msg
+
+
+def _pose_of_stamped_covariance(msg):
+    return PoseStamped(header=msg.header, pose=msg.pose.pose)
 
 
 def voltages_to_msg(u):

@@ -6,7 +6,9 @@ What a node tells about its place in the ROS graph: generic diagnostics, QoS ref
 * :class:`IncompatibleQoS`: subscription event callbacks that turn DDS's silent
   refusal of a publisher (its offered QoS cannot serve the requested one) into one
   error line naming the topic, the policy and what this node requests, and hand the
-  same text to the node for its ``/diagnostics``.
+  same text to the node for its ``/diagnostics``;
+* :class:`QoSReports`: a node's subscriptions as :func:`wmr_formation_ros.contract.requested`
+  says, their start-up note and their refusals as one ERROR status.
 """
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -14,6 +16,7 @@ from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.qos import DurabilityPolicy, qos_policy_name_from_kind, ReliabilityPolicy
 
 from .conversions import ns_to_time
+from ..diagnostics import ERROR
 
 
 def status_array(stamp_ns, name, hardware_id, level, message, values=()):
@@ -79,7 +82,7 @@ class IncompatibleQoS:
         return SubscriptionEventCallbacks(incompatible_qos=self._on_event)
 
     def _on_event(self, info):
-        if info.total_count_change <= 0:
+        if info.total_count <= self.refused:   # (the change is not always filled in)
             return
         self.refused = int(info.total_count)
         policy = qos_policy_name_from_kind(info.last_policy_kind)
@@ -88,3 +91,57 @@ class IncompatibleQoS:
                      f'because {self.why}')
         self.node.get_logger().error(self.text)
         self.on_report(self.text)
+
+
+class QoSReports:
+    """
+    The QoS refusals of one node's subscriptions, for its logs and ``/diagnostics``.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The subscribing node.
+    status_name, hardware_id : str
+        ``DiagnosticStatus`` name and hardware id of the refusal report.
+    on_change : callable()
+        Called after a new refusal (the node publishes its diagnostics at once).
+
+    """
+
+    def __init__(self, node, status_name, hardware_id, on_change):
+        self.node, self.name, self.hardware_id = node, status_name, hardware_id
+        self.on_change = on_change
+        self.texts = {}      # topic -> newest report
+        self.noted = set()   # requests already announced at start-up
+
+    def subscription_kwargs(self, request, topic=None):
+        """
+        ``qos_profile`` and ``event_callbacks`` of a subscription for ``request``.
+
+        ``request`` is a :class:`wmr_formation_ros.contract.Request`, ``topic`` the
+        name subscribed (default: the request's topic).  When the request does not
+        accept every publisher the node says so at start-up (info, once per request).
+        """
+        from . import qos
+        profile = qos.profile(request.qos)
+        topic = self.node.resolve_topic_name(topic or request.topic.name)
+        report = IncompatibleQoS(self.node, topic, profile, request.why,
+                                 lambda text: self._refused(topic, text))
+        if not request.accepts_any and request.topic.name not in self.noted:
+            self.noted.add(request.topic.name)
+            self.node.get_logger().info(
+                f'{topic}: requesting {describe(profile)} because {request.why}; publishers '
+                'offering less are refused and reported on /diagnostics')
+        return {'qos_profile': profile, 'event_callbacks': report.callbacks()}
+
+    def _refused(self, topic, text):
+        self.texts[topic] = text
+        self.on_change()
+
+    def status(self):
+        """Return one ERROR ``DiagnosticStatus`` of every refusal so far, or None."""
+        if not self.texts:
+            return None
+        return DiagnosticStatus(level=bytes([ERROR]), name=self.name,
+                                hardware_id=self.hardware_id,
+                                message='; '.join(self.texts.values()))

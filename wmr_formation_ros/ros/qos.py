@@ -20,6 +20,11 @@ def profile(qos):
                                   else DurabilityPolicy.VOLATILE))
 
 
+def requested(topic, lockstep=False):
+    """Return the rclpy profile a node requests on ``topic`` (:func:`.contract.requested`)."""
+    return profile(contract.requested(topic, lockstep).qos)
+
+
 def of(topic):
     """Return the rclpy profile offered on a contract topic (:class:`.contract.Topic`)."""
     return profile(topic.qos)

@@ -8,8 +8,9 @@ and answers each with a :class:`Decision`:
 * :attr:`Action.CONTROL` -- run the control law at the pose stamp with ``dt``
   (``restart_observer``: re-initialise the observer on the measurement first);
 * :attr:`Action.ZERO` -- answer with zero voltages (``reason`` says why);
-* :attr:`Action.IGNORE` -- publish nothing (a re-sent lockstep pose, a reference,
-  a lockstep pose waiting for its reference).
+* :attr:`Action.IGNORE` -- publish nothing (a reference, a lockstep pose waiting for
+  its reference, a pose whose stamp repeats or goes backwards: counted in
+  :attr:`FollowerSupervisor.dropped`).
 
 It owns the leader references (:class:`~wmr_formation_ros.core.reference.ReferenceBuffer`),
 the formation schedule (:class:`~wmr_formation_ros.core.formation_schedule.FormationSchedule`,
@@ -21,6 +22,10 @@ write.  The rules (docs/hardware.md, issue #5):
 
 * a pose or reference that cannot be trusted (:mod:`.validation`) is answered with
   zero voltages and a warning once per burst (:class:`~.validation.BurstLog`);
+* a pose whose stamp repeats or goes backwards (best-effort transport and mocap
+  systems repeat and reorder samples) is dropped without any output: the wheels keep
+  the last command until the next pose or the time-out, which counts from the last
+  pose that was answered, so a source that only repeats itself still fails safe;
 * real time: a pose is controlled with the newest reference extrapolated to its
   stamp, unless that reference is farther than ``reference_timeout`` from the pose
   or none arrived for that long;
@@ -192,6 +197,8 @@ class FollowerSupervisor:
         self.needs_restart = False    # restart the observer at the next controlled pose
         self.started = False          # the controller has run at least one step
         self.last_pose_rx = self.last_accept_rx = self.last_ref_rx = int(now_ns)
+        self.dropped = {'repeated': 0, 'out_of_order': 0}   # poses dropped, by kind
+        self.forgotten_stamp = None   # last stamp of a time line given up (watchdog)
         self.last_zero_or_control = None   # node time of the last published voltages
         self.pose_log, self.ref_log = check.BurstLog(THROTTLE_S), check.BurstLog(THROTTLE_S)
         self.mode, self.message = Mode.WAITING, 'waiting: no pose yet'
@@ -265,13 +272,20 @@ class FollowerSupervisor:
 
     def on_pose(self, stamp_ns, frame, pose, now_ns, steady_ns, error=None):
         """Take a pose (``error``: it could not be converted); return the decision."""
-        self.last_pose_rx = now_ns
         if error is None:
             error = check.frame_error(frame, self.world_frame, 'pose')
         if error is not None:
+            self.last_pose_rx = now_ns
             return self._zero(stamp_ns, error, now_ns, steady_ns)
         if self.lockstep and stamp_ns == self.prev_stamp:
             return IGNORE   # re-sent step, already answered (the answer is reliable)
+        last = self.prev_stamp if self.prev_stamp is not None else self.forgotten_stamp
+        if last is not None and stamp_ns <= last and (self.prev_stamp is not None
+                                                      or stamp_ns == last):
+            # repeated or reordered: drop it; not a pose for the time-out either
+            self.dropped['repeated' if stamp_ns == last else 'out_of_order'] += 1
+            return IGNORE
+        self.last_pose_rx = now_ns
         reason = check.stamp_error(stamp_ns, self.prev_stamp, now_ns,
                                    self.limits.max_future_ns) or self.reference_error
         if reason is not None:
@@ -465,7 +479,10 @@ class FollowerSupervisor:
             self.needs_restart = True
             self._enter_failsafe(reason, steady_ns)
         if now_ns - self.last_accept_rx > lim.pose_timeout_ns:
-            # no pose accepted for a while: accept a new time line (restarted source)
+            # no pose accepted for a while: accept a new time line (restarted source),
+            # but not the last stamp again (a frozen source that repeats itself)
+            if self.prev_stamp is not None:
+                self.forgotten_stamp = self.prev_stamp
             self.prev_stamp = None
             self.needs_restart = True
         # no input: keep the wheels at zero at the control rate (rejected inputs are

@@ -78,9 +78,11 @@ def position_of(values, what, limit=POSITION_LIMIT):
 
 
 def frame_error(frame, expected, what):
-    """Reason if ``frame`` is not ``expected``, else None."""
+    """Reason if ``frame`` is not ``expected`` (``world_frame``), with the remedy; else None."""
     if frame != expected:
-        return f'{what} frame {frame!r} is not {expected!r}'
+        return (f'{what} frame {frame!r} is not {expected!r} (world_frame): publish it in '
+                f"{expected!r}, or, if {frame!r} is your world frame (a mocap's frame_id), "
+                f'set world_frame:={frame} on every node')
     return None
 
 
