@@ -155,12 +155,13 @@ def test_every_pose_type_and_the_remapped_mocap_topic_drive_their_follower(team)
 @pytest.mark.timeout(120)
 def test_a_mocap_frame_that_is_not_world_frame_is_explained(team):
     team.run(0.5)
+    first = len(team.diag['follower_4'])
     rows = team.run(1.5, frame='mocap')['follower_4']
     assert rows[-1][INDEX['failsafe']] == 1.0
-    team.probe.spin_for(1.2)
-    message = team.diag['follower_4'][-1].message
-    assert "pose frame 'mocap' is not 'world'" in message
-    assert 'world_frame:=mocap' in message   # what to do about it
+    messages = [s.message for s in team.diag['follower_4'][first:]]
+    explained = [m for m in messages if "pose frame 'mocap' is not 'world'" in m]
+    assert explained, messages
+    assert 'world_frame:=mocap' in explained[-1]   # what to do about it
     assert _moves(team.run(1.0)['follower_4'])   # and back in the world frame
 
 
@@ -168,10 +169,11 @@ def test_a_mocap_frame_that_is_not_world_frame_is_explained(team):
 @pytest.mark.timeout(120)
 @pytest.mark.parametrize('offset_ms', [+50, -50])
 def test_pose_age_reports_a_clock_offset_and_the_follower_keeps_controlling(team, offset_ms):
-    rows = team.run(2.5, offset_ns=offset_ms * MS)['follower_1']
+    first = len(team.diag['follower_1'])
+    rows = team.run(2.6, offset_ns=offset_ms * MS)['follower_1']
     assert _moves(rows)   # within max_future_stamp / reference_timeout: still controlled
-    team.probe.spin_for(1.1)
-    status = team.diag['follower_1'][-1]
+    # the newest periodic report while the shifted stream ran (the window is 1 s)
+    status = team.diag['follower_1'][first:][-1]
     values = _values(status)
     p50, worst = float(values['pose_age_p50_ms']), float(values['pose_age_max_ms'])
     # age = node clock - stamp: stamps 50 ms ahead give -50 ms (plus the latency)

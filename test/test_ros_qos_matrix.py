@@ -18,7 +18,7 @@ from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from ros_test_utils import output_of, params_files, ProbeNode, start_node, stop_nodes
+from ros_test_utils import params_files, ProbeNode, start_node, stop_nodes
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
@@ -113,7 +113,7 @@ def test_realtime_follower_takes_reference_and_poses_from_every_publisher(ros_en
                 node.destroy_publisher(pose_pub)
     finally:
         stop_nodes([follower])
-    assert 'incompatible' not in output_of(follower)
+    assert 'incompatible' not in follower.log_path.read_text()
 
 
 def diagnostics_of(probe, status_name):
@@ -147,7 +147,7 @@ def test_lockstep_follower_reports_the_reference_publishers_it_refuses(ros_env, 
             matched(probe, latched, 'the latched reference publisher')
     finally:
         stop_nodes([follower])
-    log = output_of(follower)
+    log = follower.log_path.read_text()
     assert 'lockstep' in log and 'refused' in log and 'transient local' in log, log
     assert reports[-1].level == bytes([2]) and reports[-1].hardware_id == ROBOT
 

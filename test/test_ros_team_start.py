@@ -49,6 +49,10 @@ def start_time(scenario, msg):
     return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9 - taus[best]
 
 
+def _missing(status):
+    return next(kv.value for kv in status.values if kv.key == 'missing')
+
+
 def _moving(msg):
     v = msg.points[0].velocities[0]
     return abs(v.linear.x) + abs(v.linear.y) + abs(v.angular.z) > 0.0
@@ -132,10 +136,11 @@ def test_leader_names_missing_followers_after_ready_timeout_and_keeps_holding(
 
             def timed_out():
                 diag.publish(ready)   # follower_1 is ready, follower_9 never reports
-                return any(s.level == bytes([ERROR]) for s in leader_status)
-            probe.spin_until(timed_out, 30, 'the ready time-out')
+                return any(s.level == bytes([ERROR]) and _missing(s) == 'follower_9'
+                           for s in leader_status)
+            probe.spin_until(timed_out, 30, 'the ready time-out naming follower_9 only')
             error = next(s for s in leader_status if s.level == bytes([ERROR]))
-            assert 'follower_9' in error.message and 'follower_1' not in error.message
+            assert 'follower_9' in error.message and 'ready_timeout' in error.message
             probe.spin_for(0.5)
             assert refs and not any(_moving(m) for m in refs)   # still holding
             response = probe.call(node.create_client(Trigger, '/virtual_leader/start'),

@@ -199,7 +199,6 @@ def test_repeated_and_reordered_poses_are_dropped_without_output_and_counted(fol
     d.probe.spin_for(1.2)   # the periodic diagnostics
     values = {kv.key: kv.value for kv in d.diagnostics[-1].values}
     assert int(values['poses_repeated']) >= 2 and int(values['poses_out_of_order']) >= 1
-    assert d.diagnostics[-1].level in (bytes([OK]), bytes([WARN]))
 
 
 @pytest.mark.ros

@@ -140,8 +140,9 @@ class VirtualLeader(FormationNode):
         self.world_frame = view['world_frame']
         self.lockstep = bool(view['lockstep'])
         self.leader = build_leader(view)
-        if self.lockstep:   # load the plant kernel now, not in the first step (throwaway)
-            build_leader(view).reference(2.0 * view['control_period'])
+        # load the plant kernel of an open-loop leader now (throwaway), not in the first
+        # step of a lockstep run or when a waiting team starts (a 1 s stall, measured)
+        build_leader(view).reference(2.0 * view['control_period'])
         self.pub = self.create_publisher(MultiDOFJointTrajectory, contract.REFERENCE.name,
                                          qos.REFERENCE_PUB)
         self.offset_ns = 0            # leader time accumulated before the last (re)start
