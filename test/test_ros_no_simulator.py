@@ -119,7 +119,9 @@ def test_no_simulator_team_converges_on_external_plant_and_bag_metrics_match(cle
     assert np.array_equal(stamps[index], series['stamp_ns'])   # every bag step is one of ours
     sent = (stamps >= series['stamp_ns'][0]) & (stamps <= series['stamp_ns'][-1])
     assert len(index) > 0.9 * np.count_nonzero(sent)   # best effort may lose a few
-    e_bag_steps = e_ext[index]
+    k0 = len(index) - metrics['window']['samples']   # the metrics' valid window
+    assert k0 <= 2
+    e_bag_steps = e_ext[index[k0:]]
     # the same float64 numbers (quaternion round trip ~1e-16): equal to rounding when the
     # bag holds every step; a lost best-effort pose (the bag holds the previous one)
     # moves an rms by far less than 1e-3 of it
