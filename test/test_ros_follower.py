@@ -127,8 +127,11 @@ def test_follower_matches_core_and_rejects_bad_input(ros_env, tmp_path):
             np.testing.assert_array_equal(h.bad_step(wrong_frame), [0.0, 0.0])
             _run_steps(h, 3)
             stale = pose_to_msg(h.scripted_pose(h.k), h.prev, 'world')   # repeated stamp
-            np.testing.assert_array_equal(h.bad_step(stale), [0.0, 0.0])
-            _run_steps(h, 3)   # state untouched by the rejected poses
+            count = len(h.received)
+            h.pose_pub.publish(stale)
+            probe.spin_for(0.3)
+            assert len(h.received) == count   # dropped: no answer, no zero volts (issue #13)
+            _run_steps(h, 3)   # state untouched by the rejected and dropped poses
             count = len(h.received)
             proc.send_signal(signal.SIGINT)
             assert proc.wait(10) == 0, output_of(proc)

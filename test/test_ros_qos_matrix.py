@@ -182,7 +182,7 @@ def test_simulator_takes_voltages_from_every_publisher(ros_env, tmp_path):
 
 @pytest.mark.ros
 @pytest.mark.timeout(90)
-def test_lockstep_leader_takes_reliable_clock_and_reports_best_effort(ros_env, tmp_path):
+def test_lockstep_leader_takes_a_latched_clock_and_reports_the_others(ros_env, tmp_path):
     leader = start_node('virtual_leader', [*params_files(1), '-p', 'lockstep:=true',
                                            '-p', 'use_sim_time:=true'], ros_env, tmp_path)
     try:
@@ -192,17 +192,16 @@ def test_lockstep_leader_takes_reliable_clock_and_reports_best_effort(ros_env, t
             node.create_subscription(MultiDOFJointTrajectory, contract.REFERENCE.name,
                                      lambda m: refs.append(m.header.stamp.sec), qos.REFERENCE_SUB)
             reports = diagnostics_of(probe, 'virtual_leader: QoS')
-            for k, combo in enumerate(c for c in COMBOS if c[0]):
-                pub = node.create_publisher(ClockMsg, contract.CLOCK.name, offered(*combo))
-                matched(probe, pub, f'a {name(*combo)} /clock publisher')
-                second = 10 * (k + 1)
-                probe.spin_until(lambda: (pub.publish(clock_msg(second * 10**9)) or
-                                          second in refs), 20, f'a reference at t={second}')
-                node.destroy_publisher(pub)
-            best_effort = node.create_publisher(ClockMsg, contract.CLOCK.name,
-                                                offered(False, False))
-            probe.spin_until(lambda: any('RELIABILITY' in s.message for s in reports), 30,
-                             'the refusal of a best-effort /clock')
-            assert best_effort.get_subscription_count() == 0
+            pub = node.create_publisher(ClockMsg, contract.CLOCK.name, offered(True, True))
+            matched(probe, pub, 'a latched /clock publisher')
+            probe.spin_until(lambda: pub.publish(clock_msg(10 * 10**9)) or 10 in refs, 20,
+                             'a reference at t=10 s')
+            node.destroy_publisher(pub)
+            for combo, policy in (((True, False), 'DURABILITY'),
+                                  ((False, False), 'RELIABILITY')):
+                refused = node.create_publisher(ClockMsg, contract.CLOCK.name, offered(*combo))
+                probe.spin_until(lambda: any(policy in s.message for s in reports), 30,
+                                 f'the refusal of a {name(*combo)} /clock')
+                assert refused.get_subscription_count() == 0
     finally:
         stop_nodes([leader])

@@ -142,7 +142,8 @@ _REQUESTS = {
                              'the first one is published before every follower matched the '
                              'leader (it must be latched and none may be lost)'),
     (CLOCK.name, False): (ANY_PUBLISHER, "rclpy's own time source requests best effort too"),
-    (CLOCK.name, True): (RELIABLE, 'lockstep: a lost /clock tick would stall the step'),
+    (CLOCK.name, True): (LATCHED, 'lockstep: a lost /clock tick stalls the step, and the '
+                         'first one is sent before the leader may have matched the simulator'),
     (WHEEL_VOLTAGES.name, False): (ANY_PUBLISHER, 'the newest command is held (zero-order '
                                    'hold) and a command time-out brakes'),
     (WHEEL_VOLTAGES.name, True): (RELIABLE, 'lockstep waits for one command per robot '

@@ -322,7 +322,8 @@ class FollowerController(FormationNode):
     def _on_pose(self, msg):
         msg = self.to_pose_stamped(msg)
         stamp = time_to_ns(msg.header.stamp)
-        self.ages.add(self._now(), stamp)
+        if not self.sup.lockstep:   # lockstep stamps are simulated time, not this clock
+            self.ages.add(self._now(), stamp)
         try:
             stamp, frame, pose = msg_to_pose(msg, self.quaternion_tolerance)
             error = None

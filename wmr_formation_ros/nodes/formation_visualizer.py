@@ -119,7 +119,7 @@ class FormationVisualizer(FormationNode):
                                          lambda m, i=i: self._on_pose(i, m),
                                          qos.requested(contract.POSE))
         self.create_subscription(MultiDOFJointTrajectory, contract.REFERENCE.name,
-                                 self._on_reference, qos.requested(contract.REFERENCE))
+                                 self._on_reference, qos.REFERENCE_SUB)   # shows a latched one
         self.pub = self.create_publisher(MarkerArray, TOPIC, qos.MARKERS)
         self.create_timer(1.0 / view['rate'], self.publish,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
