@@ -20,7 +20,10 @@ CLI = [sys.executable, '-m', 'wmr_formation_ros.cli']
 PLANT = [sys.executable, str(ROOT / 'test' / 'external_plant.py')]
 RUN_S = 16.0   # s of wall clock the bringup runs once the leader is up
 TRACKING_TOL = 0.05   # m on the rms error norm: two real-time runs differ by their jitter
-TWO_ROBOTS = {'/**': {'ros__parameters': {'robots': ['follower_1', 'follower_2']}}}
+# On robots the followers start disarmed and re-approach their slot after arming at
+# reapproach_speed (issue #14): a lab that starts 3-4 m away raises it to keep the run short
+TWO_ROBOTS = {'/**': {'ros__parameters': {'robots': ['follower_1', 'follower_2'],
+                                          'reapproach_speed': 3.0, 'arm_ramp_time': 0.5}}}
 
 
 def two_robot_file(tmp_path):
@@ -60,7 +63,7 @@ def run_team(tmp_path, *plant_args):
     plant = start_plant(env, record, '--params-file', team, *plant_args)
     try:
         run = subprocess.run(CLI + ['run', '1', '--params-file', team, '--no-simulator',
-                                    '--duration', str(RUN_S),
+                                    '--start-leader', '--duration', str(RUN_S),
                                     '--output', str(out), '--domain-id', str(domain),
                                     '--no-progress'],
                              env=env, capture_output=True, text=True, timeout=120, cwd=ROOT)
