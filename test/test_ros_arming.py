@@ -94,6 +94,16 @@ class Driver:
     def trigger(self, client):
         return self.probe.call(client, Trigger.Request(), timeout=20)
 
+    def arm(self, timeout=20.0):
+        """Send steps and call ``~/arm`` until it succeeds (the reference may match late)."""
+        deadline = time.monotonic() + timeout
+        while True:
+            self.steps(5)
+            answer = self.trigger(self.arm_client)
+            if answer.success:
+                return answer
+            assert time.monotonic() < deadline, answer.message
+
     def set_parameter(self, name, value):
         v = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=float(value))
         return self.probe.call(self.setter, SetParameters.Request(
@@ -142,8 +152,7 @@ def test_disarmed_until_arm_then_the_voltage_ramps_up(disarmed):
 @pytest.mark.timeout(120)
 def test_safety_parameters_are_bounded_and_locked_while_armed(disarmed):
     _proc, d = disarmed
-    d.steps(5)
-    assert d.trigger(d.arm_client).success
+    d.arm()
     for name, value, reason in (
             ('pose_timeout', 3600.0, 'pose_timeout'),        # above the descriptor bound
             ('reference_timeout', 1e300, 'reference_timeout'),
@@ -167,8 +176,7 @@ def test_safety_parameters_are_bounded_and_locked_while_armed(disarmed):
 @pytest.mark.timeout(120)
 def test_two_leaders_fail_safe_until_one_remains(disarmed):
     _proc, d = disarmed
-    d.steps(5)
-    assert d.trigger(d.arm_client).success
+    d.arm()
     d.steps(20)
     second = d.probe.node.create_publisher(MultiDOFJointTrajectory, '/leader/reference',
                                            qos.REFERENCE_PUB)
@@ -204,8 +212,7 @@ def test_an_injected_fault_sends_zero_reports_error_and_is_latched(tmp_path, mod
     try:
         with ProbeNode(env) as probe:
             d = Driver(probe)
-            d.steps(5)
-            assert d.trigger(d.arm_client).success
+            d.arm()
             d.steps(60)   # the 20th controlled step fails
             u = np.array(d.voltages)
             moving = np.flatnonzero(np.abs(u).max(axis=1) > 0)
@@ -234,8 +241,7 @@ def test_an_exception_escaping_every_guard_exits_after_zero_volts(tmp_path):
     try:
         with ProbeNode(env) as probe:
             d = Driver(probe)
-            d.steps(5)
-            assert d.trigger(d.arm_client).success
+            d.arm()
             deadline = time.monotonic() + 30
             while proc.poll() is None and time.monotonic() < deadline:
                 d.steps(5)
