@@ -106,8 +106,11 @@ def run(tmp_path_factory):
     record = tmp / 'record.npz'
 
     def follower(robot, tag=None):
+        # the bound on the re-approach speed (issue 14) is not what this test measures:
+        # the fastest allowed re-approach keeps its convergence window as before
         return start_node('follower_controller', ['-r', f'__ns:=/{robot}',
-                                                  '-r', 'pose:=pose_relayed', *files],
+                                                  '-r', 'pose:=pose_relayed', *files,
+                                                  '-p', 'reapproach_speed:=5.0'],
                           env, tmp, tag=tag or robot)
     followers = {r: follower(r) for r in ROBOTS}
     leader = start_node('virtual_leader', [*files, '-p', 'autostart:=false'], env, tmp)
