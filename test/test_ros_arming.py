@@ -213,7 +213,7 @@ def test_an_injected_fault_sends_zero_reports_error_and_is_latched(tmp_path, mod
         with ProbeNode(env) as probe:
             d = Driver(probe)
             d.arm()
-            d.steps(60)   # the 20th controlled step fails
+            d.steps(90)   # the 20th controlled step fails (margin: late-matched poses)
             u = np.array(d.voltages)
             moving = np.flatnonzero(np.abs(u).max(axis=1) > 0)
             assert len(moving) >= 10
