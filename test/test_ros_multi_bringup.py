@@ -26,14 +26,20 @@ ERROR_BOUND = 0.3
 HARDWARE = 20.0   # s of wall time of the hardware bringup
 
 
+def _two_robots(tmp_path):
+    """Write a parameter file that cuts the team to follower_1 and follower_2."""
+    path = tmp_path / 'two_robots.yaml'
+    path.write_text(yaml.safe_dump({'/**': {'ros__parameters': {
+        'robots': ['follower_1', 'follower_2']}}}))
+    return path
+
+
 @pytest.mark.ros
 @pytest.mark.slow
 @pytest.mark.timeout(150)
 def test_two_bringups_in_one_domain_form_one_team(tmp_path, ros_env):
     domain = next_domain_id()
-    two = tmp_path / 'two_robots.yaml'
-    two.write_text(yaml.safe_dump({'/**': {'ros__parameters': {
-        'robots': ['follower_1', 'follower_2']}}}))
+    two = _two_robots(tmp_path)
     common = ['run', '1', '--params-file', str(two), '--realtime', '--domain-id', str(domain),
               '--no-progress']
     env = dict(ros_env, ROS_DOMAIN_ID=str(domain))
@@ -76,9 +82,7 @@ def test_two_bringups_in_one_domain_form_one_team(tmp_path, ros_env):
 def test_a_hardware_bringup_arms_the_team_then_starts_the_leader(tmp_path, ros_env):
     """The lab path: ``--no-simulator`` against robots that a second bringup simulates."""
     domain = next_domain_id()
-    two = tmp_path / 'two_robots.yaml'
-    two.write_text(yaml.safe_dump({'/**': {'ros__parameters': {
-        'robots': ['follower_1', 'follower_2']}}}))
+    two = _two_robots(tmp_path)
     common = ['run', '1', '--params-file', str(two), '--no-progress']
     # the caller's network: the hardware bringup keeps it, the simulated robots get it
     env = dict(ros_env, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
