@@ -45,7 +45,8 @@ $(STAMP): requirements.txt setup.py setup.cfg package.xml
 	touch "$(VENV)/COLCON_IGNORE"
 	"$(PYTHON)" -m pip install -r "$(ROOT)/requirements.txt"
 	"$(PYTHON)" -m pip install --use-pep517 --no-deps --no-build-isolation -e "$(ROOT)"
-	"$(PYTHON)" -m wmr_formation_ros.core.warmup   # compile the numba kernels into the cache
+	"$(PYTHON)" -m wmr_formation_ros.core.warmup   # numba cache + the kernel extension (core/aot.py)
+	"$(PYTHON)" -m compileall -q "$(ROOT)/wmr_formation_ros" >/dev/null   # .pyc even under PYTHONDONTWRITEBYTECODE
 	touch "$@"
 
 test: venv

@@ -119,5 +119,8 @@ def pytest_sessionstart(session):
     Node processes started by the tests then load the compiled code instead of each
     compiling it at once (seconds per process on this machine).
     """
-    from wmr_formation_ros.core.warmup import warm_up
+    from wmr_formation_ros.core.warmup import ensure_extension, warm_up
     warm_up()
+    state = ensure_extension()   # node processes load the extension (rebuilt if stale)
+    if state != 'current':
+        print(f'kernel extension: {state}')

@@ -179,3 +179,96 @@ def test_pose_delay_and_drop_change_the_run_reproducibly():
     again = _members([(1, 'proposed', 0, 1.0)])
     again[0].drop_probability = 0.2
     np.testing.assert_array_equal(batch.run(again, 8.0).robot_metrics()['rms_e1'], runs[2])
+
+
+# ---- the ahead-of-time extension (core/aot.py) -----------------------------------------------
+
+needs_extension = pytest.mark.skipif(
+    kernel.BACKEND != 'aot', reason=f'kernel extension not in use (backend {kernel.BACKEND})')
+
+
+@needs_extension
+@pytest.mark.parametrize('kind', KINDS)
+def test_extension_equals_numba_jit_on_a_closed_loop(kind, monkeypatch):
+    """The extension and numba's JIT run the same source: a 10 s batch agrees to 1e-12."""
+    assert kernel.jit(), 'numba is needed to compare'
+    sc = Scenario.load(1, 'default')
+    member = batch.Member.from_scenario(sc, kind)
+    aot = batch.run([member], 10.0, record=True, parallel=False)
+    assert kernel.batch_function(False) is not kernel.JIT['run_batch_serial']
+    monkeypatch.setattr(kernel, 'batch_function', lambda parallel: kernel.JIT['run_batch_serial'])
+    jit = batch.run([member], 10.0, record=True, parallel=False)
+    np.testing.assert_allclose(aot.acc, jit.acc, rtol=1e-12, atol=1e-12)
+    for name in ('u', 'u_commanded', 'v_hat', 'w_norm'):
+        np.testing.assert_allclose(aot.series[name], jit.series[name], rtol=1e-12, atol=1e-12)
+
+
+@needs_extension
+def test_extension_controller_and_plant_equal_numba_jit():
+    """Node entry points: one controller step and one plant hold agree to 1e-12."""
+    assert kernel.jit()
+    sc = Scenario.load(1, 'default')
+    rho, theta = sc.formation()
+    results = []
+    for fn_step, fn_plant in ((kernel.control_step, kernel.plant_advance),
+                              (kernel.JIT['control_step'], kernel.JIT['plant_advance'])):
+        ctrl = build_controller(sc.follower_params(sc.robots[0]), rho, theta, 'proposed')
+        plant = TeamPlant(RobotParameters.from_params(sc.simulator_params()),
+                          PlantOptions.from_params(sc.simulator_params()), sc.initial_poses(),
+                          24.0)
+        us = []
+        for k in range(200):
+            inp = ctrl._input(plant.p.copy(), np.array([0.1 * k, 0.0]), np.array([0.5, 0.0]),
+                              np.zeros(2), 0.02 if k else 0.0)
+            out = np.empty((ctrl.n, kernel.N_OUT))
+            fn_step(inp, ctrl.table, ctrl.form, ctrl.rbf.centers, ctrl.inv_width_sq,
+                    ctrl.rbf.code, ctrl.state, ctrl.flags, ctrl.w, out, ctrl._valid)
+            u = np.ascontiguousarray(out[:, 0:2])
+            fn_plant(plant.coefficients, plant.p, plant.v, u, 0.02 * k, 20, 0.001, True)
+            us.append(u)
+        results.append((np.array(us), plant.p.copy(), ctrl.w.copy()))
+    for a, b in zip(*results):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
+
+
+def test_stale_extension_is_refused(monkeypatch):
+    """An extension built from another kernel.py is ignored (with a warning), never run."""
+    class Stale:
+        __file__ = '_kernel_aot.so'
+
+        @staticmethod
+        def source_hash():
+            return kernel.source_hash() ^ 1
+
+    import sys
+    from wmr_formation_ros import core
+    monkeypatch.setitem(sys.modules, 'wmr_formation_ros.core._kernel_aot', Stale)
+    monkeypatch.setattr(core, '_kernel_aot', Stale, raising=False)
+    monkeypatch.delenv('WMR_FORMATION_NO_AOT', raising=False)
+    monkeypatch.delenv('WMR_FORMATION_NO_NUMBA', raising=False)
+    with pytest.warns(RuntimeWarning, match='another version'):
+        assert kernel._load_aot() is None
+    Stale.source_hash = staticmethod(kernel.source_hash)
+    assert kernel._load_aot() is Stale
+
+
+@needs_extension
+def test_nodes_core_path_imports_no_numba():
+    """With the extension, a follower's and the simulator's core never import numba."""
+    import subprocess
+    import sys
+    code = '''
+import sys
+import numpy as np
+from wmr_formation_ros.core import kernel
+from wmr_formation_ros.core.controllers import build_controller
+from wmr_formation_ros.core.simulation import Scenario, World
+sc = Scenario.load(1, 'default')
+ctrl = build_controller(sc.follower_params(sc.robots[0]), [1.5], [0.3], 'proposed')
+out = ctrl.step(np.zeros((1, 3)), np.zeros(2), np.zeros(2), np.zeros(2), 0.0)
+World(sc.simulator_params(), sc.initial_poses()).advance(np.ones((4, 2)), 0.02)
+print(kernel.BACKEND, ctrl.compiled, any(m.split('.')[0] == 'numba' for m in sys.modules))
+'''
+    result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                            check=True)
+    assert result.stdout.split() == ['aot', 'True', 'False'], result.stdout + result.stderr

@@ -18,10 +18,14 @@ import timeit
 import numpy as np
 
 from .core import batch
+from .core import kernel as K
 from .core.controllers import build_controller
 from .core.leader import build_leader
 from .core.simulation import Scenario, simulate, World
 from .core.timing import to_ns
+
+
+REPLICA_SPACING = 1e-3   # m between copies of Scenario 1's team in the scaling runs
 
 
 def _median_time(fn, repeat):
@@ -80,11 +84,18 @@ def main(args):
     print('|---|---|---|---|---|')
     rows = []
     for n in (int(x) for x in args.sizes.split(',')):
-        team = sc1.replicated(n)
+        # copies 1 mm apart (2.5 m at 10000 followers): with the default 2 m per copy the
+        # far copies start kilometres from their places, diverge at once and are skipped
+        # by the kernel, which inflated the robot-steps per second of large teams
+        team = sc1.replicated(n, spacing=REPLICA_SPACING)
         sim_s = args.sim_seconds
         member = batch.Member.from_scenario(team, 'proposed')
         batch.run([member], 0.1)   # compile outside the timing (parallel variant)
         wall = _median_time(lambda: batch.run([member], sim_s), repeat)
+        diverged = int(batch.run([member], sim_s).acc[:, K.A_DIVERGED].sum())
+        if diverged:
+            raise RuntimeError(f'{diverged} of {n} followers diverged: the figure would '
+                               'count skipped robots')
         steps = sim_s / 0.02 * n
         loop_s = min(sim_s, 20.0 / n) if n > 10 else sim_s
         loop = _median_time(lambda: per_robot_loop(team, loop_s), max(1, repeat // 2)) \

@@ -19,7 +19,8 @@ import re
 import sys
 import time
 
-from .core.config import load_parameter_files, resolve_config, scenario_files, VARIANTS
+from .core.config import (config_dir, load_parameter_files, resolve_config, scenario_files,
+                          VARIANTS)
 from .core.simulation import Scenario, simulate
 from .results import format_summary, PAPER_TABLE_II, save_run, TABLE_KEYS
 
@@ -88,8 +89,25 @@ def config_error(exc, files=()):
     return f'{where}: {message}' if where is not None else message
 
 
+def _shipped(path):
+    """Whether ``path`` is one of the package's own parameter files (checked by the tests)."""
+    try:
+        return Path(path).resolve().parent == config_dir().resolve()
+    except OSError:
+        return False
+
+
 def check_parameter_files(files, allow_unknown=False):
-    """Refuse unreadable files, unknown keys and values of the wrong type (UsageError)."""
+    """
+    Refuse unreadable files, unknown keys and values of the wrong type (UsageError).
+
+    The shipped files are skipped (``test_shipped_parameter_files_are_valid`` checks
+    them): checking needs the nodes' declarations, i.e. importing rclpy (0.25 s of a
+    1 s ``simulate``).
+    """
+    files = [f for f in files if not _shipped(f)]
+    if not files:
+        return
     from .ros.known import check_files
     try:
         warnings = check_files(files, allow_unknown)

@@ -327,7 +327,7 @@ def run(members, duration, windows=(5.0, 1.0, 20.0), record=False, block=BLOCK_S
         rec_pose = rec_meas = np.empty((1, 1, 3))
         rec2 = np.empty((K.N_SERIES2, 1, 1, 2))
     parallel = n >= 32 if parallel is None else parallel
-    fn = K.run_batch if parallel else K.run_batch_serial
+    fn = K.batch_function(parallel)
     ticker = progress(steps) if progress else None
     for k0 in range(0, steps, block):
         k1 = min(steps, k0 + block)

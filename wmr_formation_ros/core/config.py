@@ -65,12 +65,20 @@ def _normalize_node_key(key):
     return '/' + key
 
 
+_YAML_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)   # libyaml: ~10x faster
+
+
+def load_yaml(stream):
+    """``yaml.safe_load`` through libyaml when PyYAML has it (same documents, faster)."""
+    return yaml.load(stream, Loader=_YAML_LOADER)
+
+
 def load_parameter_files(paths):
     """Merge ROS 2 parameter files into ``{node_key: {dotted_name: value}}``."""
     merged = {}
     for path in paths:
         with open(resolve_config(path)) as stream:
-            document = yaml.safe_load(stream) or {}
+            document = load_yaml(stream) or {}
         for node_key, body in document.items():
             if not isinstance(body, dict) or 'ros__parameters' not in body:
                 raise ValueError(f'{path}: section {node_key!r} has no ros__parameters')

@@ -15,23 +15,38 @@ call, robots in parallel over the cores).  Without numba every function still
 runs as plain Python (slow, but correct); the nodes then use the vectorized numpy
 reference of :mod:`.controllers` instead (``compiled=False``).
 
+Three back-ends run this source, chosen once at import (``BACKEND``):
+
+``'aot'``
+    the ahead-of-time compiled extension ``_kernel_aot`` (built by
+    :mod:`.aot` from this file with numba's ``pycc``; ``make venv`` builds it).  It
+    needs neither numba nor a compiler at run time, so a node neither imports numba
+    (0.5-0.7 s, ~65 MiB per process) nor loads a cache.  It is used only when it was
+    built from this very source (a hash of this file is compiled into it); otherwise
+    it is ignored with a warning.  It has no parallel batch: :data:`run_batch`
+    compiles the parallel variant with numba on first use (tools only).
+``'jit'``
+    numba, ``cache=True`` (compiled once per machine, then loaded from the cache).
+``'python'``
+    no compiler: every function runs as plain Python (slow but correct); the nodes
+    use the vectorized numpy reference of :mod:`.controllers` instead.
+
+``WMR_FORMATION_NO_AOT=1`` skips the extension, ``WMR_FORMATION_NO_NUMBA=1`` skips
+both compiled back-ends.
+
 Gain table columns (``G_*``) and accumulator columns (``A_*``) are the contract
 between :mod:`.controllers`, :mod:`.batch` and this module.
 """
 
+import hashlib
 import math
 import os
+import types
+import warnings
 
 import numpy as np
 
-try:  # the compiled path; nodes fall back to numpy when numba is missing
-    if os.environ.get('WMR_FORMATION_NO_NUMBA'):
-        raise ImportError('disabled by WMR_FORMATION_NO_NUMBA')
-    import numba
-except ImportError:  # pragma: no cover - exercised on machines without numba
-    numba = None
-
-COMPILED = numba is not None
+numba = None        # the numba module once :func:`jit` has imported it
 
 # ---- gain table: one row per robot -------------------------------------------------------
 (G_LAW, G_DELTA, G_GAMMA1, G_KP1, G_KP2, G_LP1, G_LP2, G_K1, G_K2, G_GW1, G_GW2, G_SW1, G_SW2,
@@ -71,15 +86,18 @@ SETTLING_THRESHOLD = 0.1   # m (metrics.SETTLING_THRESHOLD)
 N_SERIES2 = 9
 
 
-def _njit(parallel=False):
+_KERNELS = []   # (module global, Python function, parallel): what :func:`jit` compiles
+
+
+def _njit(parallel=False, name=None):
+    """Register ``fn`` for :func:`jit` under ``name`` (default its own); return it as is."""
     def wrap(fn):
-        if numba is None:
-            return fn
-        return numba.njit(cache=True, parallel=parallel, nogil=True)(fn)
+        _KERNELS.append((name or fn.__name__, fn, parallel))
+        return fn
     return wrap
 
 
-_prange = numba.prange if numba is not None else range
+_prange = range   # numba.prange once :func:`jit` ran
 
 
 @_njit()
@@ -329,23 +347,6 @@ def control_robot(i, inp, gains, form, centers, inv_width, mode, state, flags, w
     return True
 
 
-def _control_step(pose, ref, dt, gains, rho, theta, rates, centers, inv_width, mode,
-                  pi1, pi2, initialized, heading, have_heading, w, alpha,
-                  u, u_cmd, z, e, z_dot_hat, v_hat, signal, w_norm, valid):
-    """Run :func:`control_robot` for every robot (the node's and the team's step)."""
-    n = pose.shape[0]
-    xi = np.empty(max(centers.shape[0], 1))
-    coef = np.empty(6)
-    for i in range(n):
-        valid[i] = control_robot(i, pose, ref, dt, gains, rho, theta, rates, centers,
-                                 inv_width, mode, pi1, pi2, initialized, heading, have_heading,
-                                 w, alpha, xi, coef, u, u_cmd, z, e, z_dot_hat, v_hat, signal,
-                                 w_norm)
-
-
-control_step = _njit()(_control_step)
-
-
 def _control_step(inp, gains, form, centers, inv_width, mode, state, flags, w, out, valid):
     """Run :func:`control_robot` for every robot (the node's and the team's step)."""
     xi = np.empty(max(centers.shape[0], 1))
@@ -355,7 +356,7 @@ def _control_step(inp, gains, form, centers, inv_width, mode, state, flags, w, o
                                  xi, coef, out)
 
 
-control_step = _njit()(_control_step)
+control_step = _njit(name='control_step')(_control_step)
 
 
 @_njit()
@@ -458,7 +459,7 @@ def _plant_advance(c, p, v, u, t0, nsteps, dt, rk4):
         plant_robot(i, c, p, v, u[i, 0], u[i, 1], t0, nsteps, dt, rk4)
 
 
-plant_advance = _njit()(_plant_advance)
+plant_advance = _njit(name='plant_advance')(_plant_advance)
 
 
 def _run_batch(k0, k1, period, plant_nsteps, plant_dt, rk4, t_plant, world, ref, noise,
@@ -597,8 +598,25 @@ def _run_batch(k0, k1, period, plant_nsteps, plant_dt, rk4, t_plant, world, ref,
         t_plant[i] = t
 
 
-run_batch = _njit(parallel=True)(_run_batch)
-run_batch_serial = _njit()(_run_batch)
+def _renamed(fn, name):
+    """A copy of ``fn`` under another name.
+
+    numba names its cache files after the function's qualified name and line, and
+    its index does not tell a ``parallel=True`` compilation from a serial one of the
+    same function: compiling ``_run_batch`` both ways made the parallel dispatcher
+    load the serial machine code from the cache (one thread, measured).  The two
+    variants therefore compile two functions with distinct names.
+    """
+    out = types.FunctionType(fn.__code__, fn.__globals__, name, fn.__defaults__,
+                             fn.__closure__)
+    out.__qualname__ = name
+    out.__doc__ = fn.__doc__
+    out.__module__ = fn.__module__
+    return out
+
+
+run_batch = _njit(parallel=True, name='run_batch')(_renamed(_run_batch, '_run_batch_parallel'))
+run_batch_serial = _njit(name='run_batch_serial')(_run_batch)
 
 
 @_njit()
@@ -625,3 +643,84 @@ def leader_trajectory(c, p0, u0, u1, nsteps, dts, rk4, out):
         out[k, 6] = v1d * cp - v1 * v2 * sp
         out[k, 7] = v1d * sp + v1 * v2 * cp
         out[k, 8] = v2d
+
+
+# ---- back-end selection ----------------------------------------------------------------------
+
+PUBLIC = ('control_step', 'plant_advance', 'run_batch_serial', 'leader_trajectory')
+"""The entry points the extension exports (:mod:`.aot` gives their signatures)."""
+
+
+def source_hash():
+    """63-bit hash of this file's bytes (compiled into the extension to detect staleness)."""
+    with open(__file__, 'rb') as stream:
+        digest = hashlib.sha256(stream.read()).digest()
+    return int.from_bytes(digest[:8], 'little') >> 1
+
+
+def jit():
+    """
+    Compile every kernel with numba (from its on-disk cache); return False without numba.
+
+    Idempotent.  Replaces the module's Python functions by numba dispatchers; the
+    extension's entry points, when in use, stay bound.
+    """
+    global numba, _prange, _JITTED
+    if _JITTED is not None:
+        return _JITTED
+    try:
+        if os.environ.get('WMR_FORMATION_NO_NUMBA'):
+            raise ImportError('disabled by WMR_FORMATION_NO_NUMBA')
+        import numba as numba_module
+    except ImportError:
+        _JITTED = False
+        return False
+    numba = numba_module
+    _prange = numba.prange
+    module = globals()
+    for name, fn, parallel in _KERNELS:
+        module[name] = JIT[name] = numba.njit(cache=True, parallel=parallel, nogil=True)(fn)
+    if _AOT is not None:
+        for name in PUBLIC:
+            module[name] = getattr(_AOT, name)
+    _JITTED = True
+    return True
+
+
+def _load_aot():
+    if os.environ.get('WMR_FORMATION_NO_NUMBA') or os.environ.get('WMR_FORMATION_NO_AOT'):
+        return None
+    try:
+        from . import _kernel_aot
+    except ImportError:
+        return None
+    if _kernel_aot.source_hash() != source_hash():
+        warnings.warn(f'{_kernel_aot.__file__} was built from another version of '
+                      f'{__file__} and is ignored; rebuild it with '
+                      '`python -m wmr_formation_ros.core.warmup`', RuntimeWarning)
+        return None
+    return _kernel_aot
+
+
+JIT = {}   # name: numba dispatcher, filled by :func:`jit` (tests compare it with the extension)
+_JITTED = None
+_AOT = _load_aot()
+if _AOT is not None:
+    for _name in PUBLIC:
+        globals()[_name] = getattr(_AOT, _name)
+    BACKEND = 'aot'
+else:
+    BACKEND = 'jit' if jit() else 'python'
+COMPILED = BACKEND != 'python'
+
+
+def batch_function(parallel):
+    """
+    The closed-loop batch kernel: :data:`run_batch` (robots over the cores) or serial.
+
+    Under the extension the parallel variant is compiled with numba on first use
+    (from its cache); without numba the serial entry point runs instead.
+    """
+    if parallel and jit():
+        return globals()['run_batch']
+    return globals()['run_batch_serial']

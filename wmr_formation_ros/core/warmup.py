@@ -1,10 +1,13 @@
 """
-Compile every kernel of :mod:`.kernel` once and store it in numba's on-disk cache.
+Compile every kernel of :mod:`.kernel`: into numba's on-disk cache and the extension.
 
-``python -m wmr_formation_ros.core.warmup`` (run by ``make venv`` after installing)
-makes the first start of every node and tool load the compiled code instead of
-compiling it (a node's first step would otherwise take seconds).  Without numba it
-does nothing.
+``python -m wmr_formation_ros.core.warmup`` (run by ``make venv`` after installing;
+after a colcon build run it with the installed package) makes the first start of
+every node and tool load compiled code instead of compiling it (a node's first
+step would otherwise take seconds): it builds the ahead-of-time extension
+(:mod:`.aot`; nodes and ``simulate`` then never import numba) and fills numba's
+cache for the parallel batch of the tools.  Without numba it does nothing;
+``--no-aot`` skips the extension.
 """
 
 import time
@@ -33,10 +36,48 @@ def warm_up():
     return time.perf_counter() - start
 
 
-def main():
-    """Entry point: print what was done."""
-    seconds = warm_up()
-    print(f'numba kernels compiled or loaded from the cache in {seconds:.1f} s')
+def ensure_extension():
+    """
+    Build the extension when it is missing or stale and numba can; return its state.
+
+    Returns ``'current'``, ``'built'`` or ``'unavailable: <why>'``.
+    """
+    from . import aot, kernel
+    if kernel.BACKEND == 'aot':
+        return 'current'
+    try:
+        aot.build()
+    except Exception as exc:  # noqa: BLE001 - the JIT path still works; say why
+        return f'unavailable: {type(exc).__name__}: {exc}'
+    return 'built'
+
+
+def main(argv=None):
+    """Entry point: fill numba's cache (in a child without the extension), then build it."""
+    import argparse
+    import os
+    import subprocess
+    import sys
+    parser = argparse.ArgumentParser(prog='python -m wmr_formation_ros.core.warmup')
+    parser.add_argument('--no-aot', action='store_true',
+                        help='only fill numba\'s cache, do not build the extension')
+    args = parser.parse_args(argv)
+    env = dict(os.environ, WMR_FORMATION_NO_AOT='1')
+    code = 'from wmr_formation_ros.core.warmup import warm_up; print(f"{warm_up():.1f}")'
+    seconds = subprocess.run([sys.executable, '-c', code], env=env, check=True,
+                             capture_output=True, text=True).stdout.strip()
+    print(f'numba kernels compiled or loaded from the cache in {seconds} s')
+    if args.no_aot:
+        return
+    from . import aot
+    start = time.perf_counter()
+    try:
+        path = aot.build()
+    except Exception as exc:  # noqa: BLE001 - the JIT path still works; say why
+        print(f'kernel extension not built ({type(exc).__name__}: {exc}); '
+              'the nodes use numba\'s cache')
+        return
+    print(f'kernel extension {path} built in {time.perf_counter() - start:.1f} s')
 
 
 if __name__ == '__main__':
