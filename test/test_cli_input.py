@@ -126,3 +126,26 @@ def test_metrics_cover_the_valid_window_and_say_which():
     assert b['max_abs_u_commanded'] == 3.0 and b['final_alpha_m1'] == 1.0
     series['e'][:] = np.nan
     assert compute_metrics(series, ['a', 'b'])['mean']['rms_e1'] is None
+
+
+def test_shipped_parameter_files_are_valid():
+    """Every shipped ROS parameter file passes the key and type check (the CLI skips them)."""
+    from wmr_formation_ros.cli import _shipped
+    from wmr_formation_ros.core.config import config_dir
+    from wmr_formation_ros.ros.known import check_files
+    files = [f for f in sorted(config_dir().glob('*.yaml'))
+             if 'ros__parameters' in f.read_text() and _shipped(f)]
+    assert len(files) >= 6
+    for path in files:
+        assert check_files([path]) == [], path
+
+
+def test_cli_skips_only_the_shipped_files(tmp_path):
+    """A user's file with a typo is still refused although the shipped ones are skipped."""
+    from wmr_formation_ros import cli
+    from wmr_formation_ros.core.config import config_dir
+    bad = tmp_path / 'mine.yaml'
+    bad.write_text('/**:\n  ros__parameters:\n    proposd:\n      omega: 1.0\n')
+    cli.check_parameter_files([config_dir() / 'paper.yaml'])
+    with pytest.raises(cli.UsageError, match='unknown parameter'):
+        cli.check_parameter_files([config_dir() / 'paper.yaml', bad])

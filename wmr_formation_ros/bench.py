@@ -55,17 +55,35 @@ def per_robot_loop(scenario, duration):
             world.advance(out.u, period)
 
 
-def controller_step_us(number=2000):
-    """Microseconds per proposed-controller step for one follower."""
+def controller_step_us(number=2000, followers=1, packed=False):
+    """
+    Microseconds per follower of one proposed-controller step.
+
+    ``packed``: the lean path (:meth:`FormationController.compute`), the caller writing
+    each follower's input row from ten scalars as a node does from its messages;
+    otherwise :meth:`FormationController.step` on arrays.
+    """
     sc = Scenario.load(1)
     rho, theta = sc.formation()
-    ctrl = build_controller(sc.follower_params(sc.robots[0]), rho[:1], theta[:1])
-    pose = sc.initial_poses()[:1]
+    ctrl = build_controller(sc.follower_params(sc.robots[0]), np.resize(rho, followers),
+                            np.resize(theta, followers))
+    pose = np.resize(sc.initial_poses(), (followers, 3)).copy()
     zd, zero = np.zeros(2), np.zeros(2)
     ctrl.step(pose, zd, zero, zero, 0.0)
-    seconds = min(timeit.repeat(lambda: ctrl.step(pose, zd, zero, zero, 0.02),
-                                number=number, repeat=5))
-    return seconds / number * 1e6
+    inp = ctrl.inputs
+    rows = [tuple(float(v) for v in pose[i]) for i in range(followers)]
+
+    def packed_step():
+        for i, (x, y, yaw) in enumerate(rows):
+            row = inp[i]
+            row[0], row[1], row[2] = x, y, yaw
+            row[3], row[4], row[5], row[6], row[7], row[8] = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+            row[9] = 0.02
+        return ctrl.compute()[:, 0:2]
+
+    fn = packed_step if packed else (lambda: ctrl.step(pose, zd, zero, zero, 0.02))
+    seconds = min(timeit.repeat(fn, number=number, repeat=5))
+    return seconds / number * 1e6 / followers
 
 
 def main(args):
@@ -77,8 +95,15 @@ def main(args):
     report['scenario1_full_s'] = _median_time(lambda: simulate(sc1, 'proposed'), repeat)
     print(f'Scenario 1, full length ({sc1.duration:.2f} s simulated, 4 followers, '
           f'1 ms RK4 plant): median {report["scenario1_full_s"]:.3f} s wall over {repeat} runs')
+    print(f'kernel back-end: {K.BACKEND}')
+    report['kernel_backend'] = K.BACKEND
     report['controller_step_us'] = controller_step_us()
     print(f'proposed controller step, 1 follower: {report["controller_step_us"]:.1f} us')
+    for n in (1, 4):
+        key = f'controller_compute_us_per_follower_{n}'
+        report[key] = controller_step_us(followers=n, packed=True)
+        print(f'proposed controller, packed inputs (compute), {n} follower(s) per call: '
+              f'{report[key]:.1f} us per follower')
     print('\n| followers | vectorized s/sim-s | robot-steps/s | per-robot loop s/sim-s '
           '| speed-up |')
     print('|---|---|---|---|---|')

@@ -89,10 +89,15 @@ def config_error(exc, files=()):
     return f'{where}: {message}' if where is not None else message
 
 
+# shipped, but parameters of other packages' nodes (controller_manager): always checked
+FOREIGN_FILES = frozenset({'ros2_control_example.yaml'})
+
+
 def _shipped(path):
     """Whether ``path`` is one of the package's own parameter files (checked by the tests)."""
     try:
-        return Path(path).resolve().parent == config_dir().resolve()
+        path = Path(path).resolve()
+        return path.parent == config_dir().resolve() and path.name not in FOREIGN_FILES
     except OSError:
         return False
 

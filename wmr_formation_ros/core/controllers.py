@@ -288,8 +288,12 @@ class FormationController:
         self.w = np.zeros((n, 2, rbf.size))
         self.alpha[...] = gains.alpha_m_initial
         self.compiled = K.COMPILED if compiled is None else bool(compiled and K.COMPILED)
-        self._inp = np.empty((n, K.N_IN))
+        self.inputs = self._inp = np.zeros((n, K.N_IN))
+        self.outputs = np.zeros((n, K.N_OUT))
         self._valid = np.empty(n, dtype=np.bool_)
+        self._kernel_args = (self._inp, self.table, self.form, self.rbf.centers,
+                             self.inv_width_sq, self.rbf.code, self.state, self.flags, self.w,
+                             self.outputs, self._valid)
 
     @property
     def formation_moving(self):
@@ -362,6 +366,18 @@ class FormationController:
         inp[:, 9] = dt
         return inp
 
+    def compute(self):
+        """
+        The compiled step on caller-packed inputs: the lean path of :meth:`step`.
+
+        The caller writes row ``i`` of :attr:`inputs` (N, ``kernel.N_IN``) =
+        ``(x, y, phi, z_d (2), z_d_dot (2), z_d_ddot (2), dt)`` as :meth:`step` takes
+        them, and reads :attr:`outputs` (N, ``kernel.N_OUT``; columns ``kernel.O_*``),
+        which the next call overwrites.  Needs the compiled kernel (``compiled``).
+        """
+        K.control_step(*self._kernel_args)
+        return self.outputs
+
     def step(self, pose, z_d, z_d_dot, z_d_ddot, dt):
         """
         Compute voltages from measured poses and the leader reference.
@@ -386,10 +402,8 @@ class FormationController:
         """
         if not self.compiled:
             return self.step_numpy(pose, z_d, z_d_dot, z_d_ddot, dt)
-        inp = self._input(np.reshape(pose, (self.n, 3)), z_d, z_d_dot, z_d_ddot, dt)
-        out = np.empty((self.n, K.N_OUT))
-        K.control_step(inp, self.table, self.form, self.rbf.centers, self.inv_width_sq,
-                       self.rbf.code, self.state, self.flags, self.w, out, self._valid)
+        self._input(np.reshape(pose, (self.n, 3)), z_d, z_d_dot, z_d_ddot, dt)
+        out = self.compute().copy()
         return ControlOutput(u=out[:, 0:2], u_commanded=out[:, 2:4], z=out[:, 4:6],
                              e=out[:, 6:8], z_dot_hat=out[:, 8:10], v_hat=out[:, 10:12],
                              error_signal=out[:, 12:14], w_norm=out[:, 14:16],
