@@ -29,6 +29,7 @@ from ..core.formation import output
 from ..core.geometry import quaternion_to_yaw
 from ..diagnostics import INDEX, SIZE
 
+START_RESEND = 0.5   # s: repeat an unanswered ~/start request (idempotent)
 STATE_DEPTH = 1000   # reader history of a passive controller_state subscription
 
 
@@ -148,9 +149,15 @@ class Monitor:
                 raise RuntimeError(f'{contract.START_SERVICE} is not available')
             self.spin(0.05)
         future = client.call_async(Trigger.Request())
+        resend = time.monotonic() + START_RESEND
         while not future.done():
             if stop['count'] or time.monotonic() > deadline:
                 raise RuntimeError(f'{contract.START_SERVICE} did not answer')
+            if time.monotonic() > resend:
+                # a response can be lost while the server still discovers our reader
+                # (the request started the run; a repeated one answers 'already running')
+                future = client.call_async(Trigger.Request())
+                resend = time.monotonic() + START_RESEND
             self.spin(0.05)
         self.node.destroy_client(client)
 
