@@ -280,3 +280,35 @@ def test_markers_carry_core_values(ros_env, tmp_path):
         assert markers[('slots', i)].header.frame_id == 'world'
     lead = markers[('leader', 0)].pose.position
     assert (lead.x, lead.y) == pytest.approx(tuple(leader[:2]))
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(120)
+def test_run_without_bag_reads_the_followers_state_records(lockstep_run):
+    """
+    Without ``--record`` the followers write their controller states at exit.
+
+    The bringup then needs no ``controller_state`` message per step; its results
+    (every metric, the controller signals of the series) equal those of the same
+    lockstep run recorded through the bag.
+    """
+    tmp = lockstep_run['tmp']
+    domain = next_domain_id()
+    env = make_ros_env(tmp / 'ros_log_nobag', domain)
+    out = tmp / 'out_nobag'
+    cmd = CLI + ['run', '1', '--params-file', str(two_robot_file(tmp)), '--duration', '3',
+                 '--output', str(out), '--domain-id', str(domain), '--no-progress']
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=80, cwd=ROOT)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    for robot in ('follower_1', 'follower_2'):
+        rows = np.load(out / 'states' / f'{robot}.npy')
+        assert rows.shape[0] >= 149 and np.isfinite(rows).any()
+    with_bag = json.loads((lockstep_run['out'] / 'metrics.json').read_text())['followers']
+    without = json.loads((out / 'metrics.json').read_text())['followers']
+    for a, b in zip(with_bag, without):
+        for key, value in a.items():
+            if isinstance(value, float):
+                assert b[key] == pytest.approx(value, rel=1e-9, abs=1e-12), key
+            else:
+                assert b[key] == value, key
+    assert without[0]['max_w1_norm'] > 0 and without[0]['rms_velocity_estimation_error'] > 0

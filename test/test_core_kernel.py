@@ -257,7 +257,7 @@ def test_nodes_core_path_imports_no_numba():
     """With the extension, a follower's and the simulator's core never import numba."""
     import subprocess
     import sys
-    code = '''
+    code = """
 import sys
 import numpy as np
 from wmr_formation_ros.core import kernel
@@ -268,7 +268,7 @@ ctrl = build_controller(sc.follower_params(sc.robots[0]), [1.5], [0.3], 'propose
 out = ctrl.step(np.zeros((1, 3)), np.zeros(2), np.zeros(2), np.zeros(2), 0.0)
 World(sc.simulator_params(), sc.initial_poses()).advance(np.ones((4, 2)), 0.02)
 print(kernel.BACKEND, ctrl.compiled, any(m.split('.')[0] == 'numba' for m in sys.modules))
-'''
+"""
     result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                             check=True)
     assert result.stdout.split() == ['aot', 'True', 'False'], result.stdout + result.stderr

@@ -38,7 +38,7 @@ import time
 from . import contract
 from .bag import BagWriter, read_series, team_info
 from .core.metrics import compute_metrics
-from .diagnostics import state_at
+from .diagnostics import read_state_records, state_at
 from .network import network_env
 from .processes import node_command, NodeProcess, stop_processes
 from .results import format_summary, save_run
@@ -170,6 +170,7 @@ class Team:
     duration: float
     specs: list
     record_npz: Path = None
+    states_dir: Path = None   # the followers' controller-state records (no bag, local team)
 
     @property
     def robots(self):
@@ -205,16 +206,20 @@ def prepare(options):
     files, scenario = load(options.config, options.variant, extra)
     duration = scenario.duration if options.duration is None else float(options.duration)
     record_npz = options.output_dir / 'record.npz' if options.simulator else None
+    # a simulated team started here without a bag: each follower writes its controller
+    # states at exit, so no controller_state message crosses to the bringup every step
+    states_dir = options.output_dir / 'states' if (
+        options.simulator and options.record is None and not options.only) else None
     specs = team_specs(options.config, options.variant, options.simulator, options.lockstep,
                        duration, record_npz, extra, options.visualize,
                        wait_for_start=options.lockstep,
                        followers_per_process=options.followers_per_process,
-                       remaps=options.remaps)
+                       remaps=options.remaps, state_record_dir=states_dir)
     if options.only:
         specs = select_parts(specs, options.only, scenario.robots)
         if not any(s.executable == 'plant_simulator' for s in specs):
             record_npz = None   # the simulator (if any) runs elsewhere
-    return Team(files, scenario, duration, specs, record_npz)
+    return Team(files, scenario, duration, specs, record_npz, states_dir)
 
 
 def _start(spec, env, log_dir):
@@ -270,7 +275,7 @@ def run_team(options, team, env, network, bag=None, stream=sys.stdout):
     start = time.perf_counter()
     try:
         monitor = Monitor(domain_id, robots, rho, theta, options.simulator, bag,
-                          options.progress)
+                          options.progress, states=team.states_dir is None)
         # Start order closes the recorder's start-up races.  The lockstep simulator
         # steps only once a /clock listener exists, and the only one is the leader
         # (the followers do not use sim time): the simulator and the followers start
@@ -331,7 +336,8 @@ def run_team(options, team, env, network, bag=None, stream=sys.stdout):
             print('interrupted, stopping the team', file=stream, flush=True)
         codes = stop_processes(children, wait=monitor.spin)
         monitor.spin(0.3)   # the followers' last (zero) voltages
-        states = monitor.controller_states()
+        states = monitor.controller_states() if team.states_dir is None \
+            else read_state_records(team.states_dir, robots)
     finally:
         if children is not None and any(c.poll() is None for c in children):
             stop_processes([c for c in children if c.poll() is None], 2.0)

@@ -17,6 +17,8 @@ tools (:mod:`wmr_formation_ros.bag`) turn the rows into the series of
 """
 
 from enum import Enum
+import os
+from pathlib import Path
 
 import numpy as np
 
@@ -157,3 +159,30 @@ def unpack_state(data):
 def level_of(state):
     """Diagnostic level of a ``state`` value (a :class:`Mode` or its string)."""
     return Mode(state).level
+
+
+def write_state_record(directory, robot, rows):
+    """
+    Write ``rows`` (controller-state rows, :func:`pack_state`) to ``directory/<robot>.npy``.
+
+    The file is written under a temporary name and renamed, so a reader never sees a
+    partial record.  Returns the path.
+    """
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    path = directory / f'{robot}.npy'
+    tmp = directory / f'.{robot}.npy.tmp'
+    with open(tmp, 'wb') as stream:
+        np.save(stream, np.asarray(rows, dtype=float).reshape(-1, SIZE))
+    os.replace(tmp, path)
+    return path
+
+
+def read_state_records(directory, robots):
+    """``{robot: (M, SIZE) rows}`` of the records in ``directory`` (missing ones skipped)."""
+    out = {}
+    for robot in robots:
+        path = Path(directory) / f'{robot}.npy'
+        if path.exists():
+            out[robot] = np.load(path).reshape(-1, SIZE)
+    return out

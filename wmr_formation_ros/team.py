@@ -230,7 +230,7 @@ def replicated_file(config, n_robots, path, variant='default', extra=()):
 
 def team_specs(config, variant='default', simulator=True, lockstep=False, duration=None,
                record_path=None, extra=(), visualizer=False, wait_for_start=False,
-               followers_per_process=1, remaps=()):
+               followers_per_process=1, remaps=(), state_record_dir=None):
     """
     Return the ordered :class:`ProcessSpec` list of a team.
 
@@ -259,6 +259,9 @@ def team_specs(config, variant='default', simulator=True, lockstep=False, durati
         Followers per ``follower_team`` process (1: one ``follower_controller`` each).
     remaps : sequence of str or Remap
         Per-robot topic remaps ``ROBOT:FROM:=TO`` (:func:`parse_remap`).
+    state_record_dir : path, optional
+        The followers write their controller-state rows there at exit
+        (``state_record_dir`` parameter: ``<robot>.npy``).
 
     Returns
     -------
@@ -281,6 +284,8 @@ def team_specs(config, variant='default', simulator=True, lockstep=False, durati
     stepped = (('lockstep', True),) if lockstep else ()
     # simulated robots: armed at start (the paper's transient); real ones wait for ~/arm
     follower_params = ((('arm_on_start', True),) if simulator else ()) + stepped
+    if state_record_dir is not None:
+        follower_params += (('state_record_dir', str(state_record_dir)),)
     specs = []
     if simulator:
         params = [('mode', 'lockstep' if lockstep else 'realtime'),

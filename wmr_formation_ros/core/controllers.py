@@ -368,7 +368,7 @@ class FormationController:
 
     def compute(self):
         """
-        The compiled step on caller-packed inputs: the lean path of :meth:`step`.
+        Run the compiled step on caller-packed inputs: the lean path of :meth:`step`.
 
         The caller writes row ``i`` of :attr:`inputs` (N, ``kernel.N_IN``) =
         ``(x, y, phi, z_d (2), z_d_dot (2), z_d_ddot (2), dt)`` as :meth:`step` takes

@@ -599,7 +599,8 @@ def _run_batch(k0, k1, period, plant_nsteps, plant_dt, rk4, t_plant, world, ref,
 
 
 def _renamed(fn, name):
-    """A copy of ``fn`` under another name.
+    """
+    Return a copy of ``fn`` under another name.
 
     numba names its cache files after the function's qualified name and line, and
     its index does not tell a ``parallel=True`` compilation from a serial one of the
@@ -716,7 +717,7 @@ COMPILED = BACKEND != 'python'
 
 def batch_function(parallel):
     """
-    The closed-loop batch kernel: :data:`run_batch` (robots over the cores) or serial.
+    Return the closed-loop batch kernel: :data:`run_batch` (robots over the cores) or serial.
 
     Under the extension the parallel variant is compiled with numba on first use
     (from its cache); without numba the serial entry point runs instead.

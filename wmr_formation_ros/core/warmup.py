@@ -60,7 +60,7 @@ def main(argv=None):
     import sys
     parser = argparse.ArgumentParser(prog='python -m wmr_formation_ros.core.warmup')
     parser.add_argument('--no-aot', action='store_true',
-                        help='only fill numba\'s cache, do not build the extension')
+                        help="only fill numba's cache, do not build the extension")
     args = parser.parse_args(argv)
     env = dict(os.environ, WMR_FORMATION_NO_AOT='1')
     code = 'from wmr_formation_ros.core.warmup import warm_up; print(f"{warm_up():.1f}")'
@@ -75,7 +75,7 @@ def main(argv=None):
         path = aot.build()
     except Exception as exc:  # noqa: BLE001 - the JIT path still works; say why
         print(f'kernel extension not built ({type(exc).__name__}: {exc}); '
-              'the nodes use numba\'s cache')
+              "the nodes use numba's cache")
         return
     print(f'kernel extension {path} built in {time.perf_counter() - start:.1f} s')
 

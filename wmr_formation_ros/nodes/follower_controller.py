@@ -49,7 +49,8 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from .. import contract
 from ..core.controllers import build_controller
 from ..core.timing import to_s
-from ..diagnostics import failsafe_state, pack_state, status_name, unpack_state, WARN
+from ..diagnostics import (failsafe_state, pack_state, status_name, unpack_state, WARN,
+                           write_state_record)
 from ..ros import qos
 from ..ros import validation as check
 from ..ros.controller_state import reinitialize, transfer_state
@@ -120,6 +121,11 @@ def follower_specs():
         'allow_condition_55_violation': Spec(
             'run gains that violate condition (55) with a warning instead of refusing them',
             ptype=B, default=False),
+        'state_record_dir': Spec(
+            'directory where the node writes <robot>.npy, every controller_state row it '
+            'produced, at exit (simulation runs: the bringup reads it instead of '
+            'subscribing to controller_state every step); empty = none',
+            ptype=S, default='', read_only=True),
     })
     specs['voltage_limit'] = replace(specs['voltage_limit'], bounds=_upto('voltage_limit'))
     return specs
@@ -171,6 +177,8 @@ class FollowerController(FormationNode):
         self.age_warned = False
         self._pending_change = None
         self.last_values = {}
+        self.state_record = view['state_record_dir'] or None
+        self.state_rows = []   # every controller_state row, when state_record_dir is set
         self.pub = self.create_publisher(Float64MultiArray, contract.WHEEL_VOLTAGES.name,
                                          qos.VOLTAGES)
         self.state_pub = self.create_publisher(Float64MultiArray, contract.CONTROLLER_STATE.name,
@@ -393,6 +401,8 @@ class FollowerController(FormationNode):
 
     def _publish_state(self, row):
         """Publish the controller state of one answered pose (skipped while unread)."""
+        if self.state_record is not None:
+            self.state_rows.append(row)
         if self.state_pub.get_subscription_count():
             self.state_pub.publish(Float64MultiArray(data=array('d', row)))
 
@@ -428,9 +438,12 @@ class FollowerController(FormationNode):
         self.diag_pub.publish(msg)
 
     def on_exit(self):
-        """Stop the robot: publish zero voltages and wait briefly for delivery."""
+        """Stop the robot: publish zero voltages and wait briefly; write the state record."""
         self.publish_zero()
         self.pub.wait_for_all_acked(Duration(seconds=1.0))
+        if self.state_record is not None:
+            path = write_state_record(self.state_record, self.robot, self.state_rows)
+            self.get_logger().info(f'{len(self.state_rows)} controller states written to {path}')
 
 
 def main(args=None):

@@ -57,10 +57,14 @@ class Monitor:
         Record every contract topic into it.
     progress : bool
         Subscribe to what the progress display needs.
+    states : bool
+        Collect every ``controller_state`` row (without a bag; off when the
+        followers write their own records, ``state_record_dir``).
 
     """
 
-    def __init__(self, domain_id, robots, rho, theta, simulator, bag=None, progress=True):
+    def __init__(self, domain_id, robots, rho, theta, simulator, bag=None, progress=True,
+                 states=True):
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.serialization import deserialize_message
@@ -99,7 +103,8 @@ class Monitor:
         self.topics = topics
         self.subscriptions = {}
         if self.passive is not None:   # only what status() reads, and the states
-            self.wanted = {contract.CONTROLLER_STATE.of(r) for r in self.robots}
+            self.wanted = {contract.CONTROLLER_STATE.of(r) for r in self.robots} \
+                if states else set()
             if progress:
                 self.wanted |= {contract.REFERENCE.name} | {
                     self.source.of(r) for r in self.robots}
