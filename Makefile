@@ -53,8 +53,8 @@ test: venv
 	tmp="$$(mktemp -d)"; trap 'rm -rf "$$tmp"' EXIT; \
 	ROS_LOG_DIR="$$tmp/ros_log" "$(PYTHON)" -m pytest -q test $(PYTEST_ARGS)
 
-# The main job: Scenario 1 over ROS 2 (simulator, leader and the 4 followers in one
-# follower_team process, lockstep) at full length with its figure and Table II-style summary,
+# The main job: Scenario 1 over ROS 2 (simulator, leader, 4 followers as separate
+# processes, lockstep) at full length with its figure and Table II-style summary,
 # then the offline reproduction of Table II (3 scenarios x 2 controllers x 2 configs).
 demo: venv
 	"$(VENV)/bin/wmr-formation" run 1 --lockstep --output results/demo

@@ -79,9 +79,8 @@ class RunOptions:
         Show a progress bar.
     followers : int, optional
         Grow the team to this many followers (:func:`team.replicated_file`).
-    followers_per_process : int, optional
+    followers_per_process : int
         Followers per ``follower_team`` process (1: one ``follower_controller`` each).
-        Default: :data:`LOCKSTEP_FOLLOWERS_PER_PROCESS` in lockstep, 1 in real time.
     executor : str, optional
         ``events`` | ``single``: the nodes' rclpy executor.
     only : tuple of str
@@ -110,7 +109,7 @@ class RunOptions:
     visualize: bool = False
     progress: bool = True
     followers: int = None
-    followers_per_process: int = None
+    followers_per_process: int = 1
     executor: str = None
     only: tuple = ()
     remaps: tuple = ()
@@ -134,8 +133,6 @@ class RunOptions:
                              f'not {self.duration}')
         if self.followers is not None and self.followers < 1:
             raise ValueError(f'followers must be at least 1, not {self.followers}')
-        if self.followers_per_process is None:
-            self.followers_per_process = LOCKSTEP_FOLLOWERS_PER_PROCESS if self.lockstep else 1
         if self.followers_per_process < 1:
             raise ValueError(f'followers per process must be at least 1, '
                              f'not {self.followers_per_process}')
@@ -162,12 +159,6 @@ class RunOptions:
     def mode(self):
         """``lockstep`` or ``realtime``."""
         return 'lockstep' if self.lockstep else 'realtime'
-
-
-# Lockstep hosts up to 8 followers per follower_team process: the whole `run 1 --lockstep`
-# took 62-75 s that way against 82-90 s with one process per follower (same code, same
-# hour, BENCHMARKS.md section 5); real time keeps one process per robot, as on hardware.
-LOCKSTEP_FOLLOWERS_PER_PROCESS = 8
 
 
 @dataclass

@@ -432,9 +432,9 @@ def build_parser():
     p.add_argument('--no-progress', action='store_true')
     p.add_argument('--followers', type=positive_int, metavar='N',
                    help="grow the team to N followers (copies of the scenario's, 2 m apart)")
-    p.add_argument('--followers-per-process', type=positive_int, metavar='K',
-                   help='host K follower nodes per follower_team process (default: 8 in '
-                   'lockstep, 1 in real time: one follower_controller process each)')
+    p.add_argument('--followers-per-process', type=positive_int, default=1, metavar='K',
+                   help='host K follower nodes per follower_team process (default 1: '
+                   'one follower_controller process each)')
     p.add_argument('--executor', choices=('events', 'single'),
                    help='rclpy executor of the nodes (default events; '
                    '$WMR_FORMATION_EXECUTOR)')
