@@ -24,4 +24,10 @@ $PY benchmarks/realtime_loop.py --followers 8,12 --duration 60 \
     --json "$OUT/capacity_process.json" | tee "$OUT/capacity_process.txt"
 $PY benchmarks/realtime_loop.py --followers 8,12,16,32 --duration 60 --per-process 0 \
     --json "$OUT/capacity_team.json" | tee "$OUT/capacity_team.txt"
+$PY benchmarks/startup.py --repeat 5 | tee "$OUT/startup.txt"
+$PY benchmarks/demo_time.py --repeat 3 --json "$OUT/demo_time.json" | tee "$OUT/demo_time.txt"
+$PY benchmarks/node_rss.py --json "$OUT/node_rss.json" -- 1 --lockstep --duration 20 \
+    --no-progress | tee "$OUT/node_rss.txt"
+$PY benchmarks/node_rss.py --json "$OUT/node_rss_team.json" -- 1 --lockstep --duration 20 \
+    --no-progress --followers-per-process 4 | tee "$OUT/node_rss_team.txt"
 uptime | tee "$OUT/uptime_end.txt"
