@@ -69,6 +69,12 @@ def release_domain(domain):
 SESSION_DOMAIN_ID = next_domain_id()
 
 
+def pytest_unconfigure(config):
+    """Release every domain still held (closes the lock files: no ResourceWarning at exit)."""
+    for domain in list(_held):
+        release_domain(domain)
+
+
 def _isolate_process_env():
     os.environ['ROS_DOMAIN_ID'] = str(SESSION_DOMAIN_ID)
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
