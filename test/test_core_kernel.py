@@ -240,6 +240,10 @@ def test_stale_extension_is_refused(monkeypatch):
         def source_hash():
             return kernel.source_hash() ^ 1
 
+        @staticmethod
+        def cpu_features():
+            return kernel.cpu_features()
+
     import sys
     from wmr_formation_ros import core
     monkeypatch.setitem(sys.modules, 'wmr_formation_ros.core._kernel_aot', Stale)
@@ -272,3 +276,33 @@ print(kernel.BACKEND, ctrl.compiled, any(m.split('.')[0] == 'numba' for m in sys
     result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                             check=True)
     assert result.stdout.split() == ['aot', 'True', 'False'], result.stdout + result.stderr
+
+
+def test_extension_built_for_a_richer_cpu_is_refused(monkeypatch):
+    """An extension compiled where the CPU had an extension this one lacks is not loaded."""
+    import sys
+    from wmr_formation_ros import core
+    here = kernel.cpu_features()
+    if here < 0:
+        pytest.skip('no /proc/cpuinfo flags')
+    missing = next(i for i in range(len(kernel.ISA_FLAGS)) if not here >> i & 1) \
+        if here != (1 << len(kernel.ISA_FLAGS)) - 1 else None
+    if missing is None:
+        pytest.skip('this CPU has every listed extension')
+
+    class Foreign:
+        __file__ = '_kernel_aot.so'
+        source_hash = staticmethod(kernel.source_hash)
+
+        @staticmethod
+        def cpu_features():
+            return here | 1 << missing
+
+    monkeypatch.setitem(sys.modules, 'wmr_formation_ros.core._kernel_aot', Foreign)
+    monkeypatch.setattr(core, '_kernel_aot', Foreign, raising=False)
+    monkeypatch.delenv('WMR_FORMATION_NO_AOT', raising=False)
+    monkeypatch.delenv('WMR_FORMATION_NO_NUMBA', raising=False)
+    with pytest.warns(RuntimeWarning, match='instruction-set'):
+        assert kernel._load_aot() is None
+    Foreign.cpu_features = staticmethod(lambda: here & 1)   # built on a poorer CPU: fine
+    assert kernel._load_aot() is Foreign

@@ -5,10 +5,11 @@ Build the ahead-of-time compiled kernel extension ``_kernel_aot`` (numba ``pycc`
 build, run it with the installed package) calls :func:`build`.  It compiles the
 entry points :data:`.kernel.PUBLIC` of :mod:`.kernel` with the exact signatures
 below into a CPython extension next to ``kernel.py``, together with
-``source_hash()``, the hash of the ``kernel.py`` it was built from.  At run time
-:mod:`.kernel` loads the extension only when that hash matches its own source,
-and then never imports numba.  Building needs numba and a C compiler; running it
-needs neither.
+``source_hash()``, the hash of the ``kernel.py`` it was built from, and
+``cpu_features()``, the instruction-set extensions of the CPU it was compiled for.
+At run time :mod:`.kernel` loads the extension only when that hash matches its own
+source and this CPU has those extensions, and then never imports numba.  Building
+needs numba and a C compiler; running it needs neither.
 
 Every array is C-contiguous float64 (``f8``), int64 (``i8``) or bool (``b1``)
 of the given dimension; the callers in :mod:`.controllers`, :mod:`.plant`,
@@ -75,12 +76,16 @@ def build(directory=None, verbose=False):
         for name in kernel.PUBLIC:
             sig = 'void({})'.format(', '.join(SIGNATURES[name]))
             cc.export(name, sig)(getattr(kernel, name).py_func)
-        digest = kernel.source_hash()
+        digest, features = kernel.source_hash(), kernel.cpu_features()
 
         def source_hash():
             return digest
 
+        def cpu_features():
+            return features
+
         cc.export('source_hash', 'i8()')(source_hash)
+        cc.export('cpu_features', 'i8()')(cpu_features)
         cc.compile()
         built = extension_path(tmp)
         target = extension_path(directory)

@@ -659,6 +659,31 @@ def source_hash():
     return int.from_bytes(digest[:8], 'little') >> 1
 
 
+# x86 instruction-set extensions LLVM may use when it compiles for the host CPU
+ISA_FLAGS = ('sse4_1', 'sse4_2', 'popcnt', 'avx', 'avx2', 'fma', 'f16c', 'bmi1', 'bmi2', 'abm',
+             'movbe', 'avx512f', 'avx512dq', 'avx512cd', 'avx512bw', 'avx512vl', 'avx512ifma',
+             'avx512vbmi', 'avx512_vnni')
+
+
+def cpu_features():
+    """
+    Bit mask of :data:`ISA_FLAGS` this CPU has (``/proc/cpuinfo``), -1 if unknown.
+
+    The extension is compiled for the CPU that built it; it is loaded only on a CPU
+    with every extension of that one (a copied install on an older CPU would die of
+    an illegal instruction, with the motors possibly running).
+    """
+    try:
+        with open('/proc/cpuinfo') as stream:
+            line = next((text for text in stream if text.startswith('flags')), '')
+    except OSError:
+        return -1
+    flags = set(line.partition(':')[2].split())
+    if not flags:
+        return -1
+    return sum(1 << i for i, name in enumerate(ISA_FLAGS) if name in flags)
+
+
 def jit():
     """
     Compile every kernel with numba (from its on-disk cache); return False without numba.
@@ -698,6 +723,12 @@ def _load_aot():
     if _kernel_aot.source_hash() != source_hash():
         warnings.warn(f'{_kernel_aot.__file__} was built from another version of '
                       f'{__file__} and is ignored; rebuild it with '
+                      '`python -m wmr_formation_ros.core.warmup`', RuntimeWarning)
+        return None
+    built, here = _kernel_aot.cpu_features(), cpu_features()
+    if (built != here) if min(built, here) < 0 else (built & ~here):
+        warnings.warn(f'{_kernel_aot.__file__} was built on a CPU with instruction-set '
+                      'extensions this one lacks and is ignored; rebuild it here with '
                       '`python -m wmr_formation_ros.core.warmup`', RuntimeWarning)
         return None
     return _kernel_aot
