@@ -441,9 +441,14 @@ class FollowerController(FormationNode):
         """Stop the robot: publish zero voltages and wait briefly; write the state record."""
         self.publish_zero()
         self.pub.wait_for_all_acked(Duration(seconds=1.0))
-        if self.state_record is not None:
-            path = write_state_record(self.state_record, self.robot, self.state_rows)
-            self.get_logger().info(f'{len(self.state_rows)} controller states written to {path}')
+        if self.state_record is not None:   # after the zero voltages: they come first
+            try:
+                path = write_state_record(self.state_record, self.robot, self.state_rows)
+            except OSError as exc:
+                self.get_logger().error(f'controller states not written: {exc}')
+            else:
+                self.get_logger().info(f'{len(self.state_rows)} controller states written '
+                                       f'to {path}')
 
 
 def main(args=None):
