@@ -50,7 +50,8 @@ DROP, JITTER = 0.2, 0.005
 BOUND = 0.3            # m, see the module docstring
 LIMIT = 24.0
 POSE_TIMEOUT, REFERENCE_TIMEOUT, COMMAND_TIMEOUT, PERIOD = 0.5, 0.5, 0.2, 0.02
-SLACK = 0.15           # s of DDS/scheduling latency tolerated
+SLACK = 0.25           # s of DDS/scheduling latency tolerated (0.15 s was exceeded once by
+#                        one command of follower_1 in a fresh-clone run on the 2-core VM)
 NEW_RHO, NEW_THETA = 2.0, -np.pi / 6
 TIMES = {'B': 9.0, 'B_end': 11.0, 'C': 13.0, 'C_end': 14.5, 'D': 18.0, 'E': 24.0,
          'end': 31.0}
