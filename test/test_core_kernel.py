@@ -231,6 +231,16 @@ def test_extension_controller_and_plant_equal_numba_jit():
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
 
 
+def _install_extension(monkeypatch, fake):
+    """Make ``from . import _kernel_aot`` in :mod:`kernel` find ``fake``; enable the AOT path."""
+    import sys
+    from wmr_formation_ros import core
+    monkeypatch.setitem(sys.modules, 'wmr_formation_ros.core._kernel_aot', fake)
+    monkeypatch.setattr(core, '_kernel_aot', fake, raising=False)
+    monkeypatch.delenv('WMR_FORMATION_NO_AOT', raising=False)
+    monkeypatch.delenv('WMR_FORMATION_NO_NUMBA', raising=False)
+
+
 def test_stale_extension_is_refused(monkeypatch):
     """An extension built from another kernel.py is ignored (with a warning), never run."""
     class Stale:
@@ -244,12 +254,7 @@ def test_stale_extension_is_refused(monkeypatch):
         def cpu_features():
             return kernel.cpu_features()
 
-    import sys
-    from wmr_formation_ros import core
-    monkeypatch.setitem(sys.modules, 'wmr_formation_ros.core._kernel_aot', Stale)
-    monkeypatch.setattr(core, '_kernel_aot', Stale, raising=False)
-    monkeypatch.delenv('WMR_FORMATION_NO_AOT', raising=False)
-    monkeypatch.delenv('WMR_FORMATION_NO_NUMBA', raising=False)
+    _install_extension(monkeypatch, Stale)
     with pytest.warns(RuntimeWarning, match='another version'):
         assert kernel._load_aot() is None
     Stale.source_hash = staticmethod(kernel.source_hash)
@@ -280,8 +285,6 @@ print(kernel.BACKEND, ctrl.compiled, any(m.split('.')[0] == 'numba' for m in sys
 
 def test_extension_built_for_a_richer_cpu_is_refused(monkeypatch):
     """An extension compiled where the CPU had an extension this one lacks is not loaded."""
-    import sys
-    from wmr_formation_ros import core
     here = kernel.cpu_features()
     if here < 0:
         pytest.skip('no /proc/cpuinfo flags')
@@ -298,10 +301,7 @@ def test_extension_built_for_a_richer_cpu_is_refused(monkeypatch):
         def cpu_features():
             return here | 1 << missing
 
-    monkeypatch.setitem(sys.modules, 'wmr_formation_ros.core._kernel_aot', Foreign)
-    monkeypatch.setattr(core, '_kernel_aot', Foreign, raising=False)
-    monkeypatch.delenv('WMR_FORMATION_NO_AOT', raising=False)
-    monkeypatch.delenv('WMR_FORMATION_NO_NUMBA', raising=False)
+    _install_extension(monkeypatch, Foreign)
     with pytest.warns(RuntimeWarning, match='instruction-set'):
         assert kernel._load_aot() is None
     Foreign.cpu_features = staticmethod(lambda: here & 1)   # built on a poorer CPU: fine

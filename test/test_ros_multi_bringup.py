@@ -34,6 +34,29 @@ def _two_robots(tmp_path):
     return path
 
 
+def _beside(background, foreground, env, domain, timeout):
+    """
+    Run bringup ``foreground`` while bringup ``background`` runs, as two computers would.
+
+    The background one (started first) is stopped with SIGINT once the foreground one
+    ended, and killed if it does not stop; the domain is released.  Returns the
+    foreground ``CompletedProcess``, the background ``Popen`` and its output.
+    """
+    back = subprocess.Popen(CLI + background, env=env, cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    try:
+        front = subprocess.run(CLI + foreground, env=env, cwd=ROOT, capture_output=True,
+                               text=True, timeout=timeout)
+        back.send_signal(signal.SIGINT)
+        back_out, _ = back.communicate(timeout=30)
+    finally:
+        if back.poll() is None:
+            back.kill()
+            back.wait()
+        release_domain(domain)
+    return front, back, back_out
+
+
 @pytest.mark.ros
 @pytest.mark.slow
 @pytest.mark.timeout(150)
@@ -43,23 +66,11 @@ def test_two_bringups_in_one_domain_form_one_team(tmp_path, ros_env):
     common = ['run', '1', '--params-file', str(two), '--realtime', '--domain-id', str(domain),
               '--no-progress']
     env = dict(ros_env, ROS_DOMAIN_ID=str(domain))
-    robots = subprocess.Popen(
-        CLI + common + ['--only', 'follower_1,follower_2', '--duration', '120',
-                        '--output', str(tmp_path / 'robots')],
-        env=env, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        start_new_session=True)
-    try:
-        base = subprocess.run(
-            CLI + common + ['--only', 'simulator,leader,recorder', '--duration', str(DURATION),
-                            '--output', str(tmp_path / 'base')],
-            env=env, cwd=ROOT, capture_output=True, text=True, timeout=110)
-        robots.send_signal(signal.SIGINT)
-        robots_out, _ = robots.communicate(timeout=30)
-    finally:
-        if robots.poll() is None:
-            robots.kill()
-            robots.wait()
-        release_domain(domain)
+    base, robots, robots_out = _beside(
+        common + ['--only', 'follower_1,follower_2', '--duration', '120',
+                  '--output', str(tmp_path / 'robots')],
+        common + ['--only', 'simulator,leader,recorder', '--duration', str(DURATION),
+                  '--output', str(tmp_path / 'base')], env, domain, timeout=110)
     assert base.returncode == 0, base.stdout + base.stderr
     assert f'ROS_DOMAIN_ID={domain}' in base.stdout and 'part simulator,leader,recorder' \
         in base.stdout
@@ -89,23 +100,11 @@ def test_a_hardware_bringup_arms_the_team_then_starts_the_leader(tmp_path, ros_e
     common = ['run', '1', '--params-file', str(two), '--no-progress']
     # the caller's network: the hardware bringup keeps it, the simulated robots get it
     env = dict(ros_env, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    robots = subprocess.Popen(
-        CLI + common + ['--realtime', '--only', 'simulator', '--domain-id', str(domain),
-                        '--duration', '120', '--output', str(tmp_path / 'robots')],
-        env=env, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        start_new_session=True)
-    try:
-        lab = subprocess.run(
-            CLI + common + ['--no-simulator', '--start-leader', '--duration', str(HARDWARE),
-                            '--output', str(tmp_path / 'lab')],
-            env=env, cwd=ROOT, capture_output=True, text=True, timeout=120)
-        robots.send_signal(signal.SIGINT)
-        robots.communicate(timeout=30)
-    finally:
-        if robots.poll() is None:
-            robots.kill()
-            robots.wait()
-        release_domain(domain)
+    lab, _robots, _out = _beside(
+        common + ['--realtime', '--only', 'simulator', '--domain-id', str(domain),
+                  '--duration', '120', '--output', str(tmp_path / 'robots')],
+        common + ['--no-simulator', '--start-leader', '--duration', str(HARDWARE),
+                  '--output', str(tmp_path / 'lab')], env, domain, timeout=120)
     out = lab.stdout + lab.stderr
     assert lab.returncode == 0, out
     assert f'ROS_DOMAIN_ID={domain}' in out and "the caller's network" in out
