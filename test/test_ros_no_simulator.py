@@ -11,7 +11,8 @@ from external_plant import formation_error, leader_at
 import numpy as np
 import pytest
 
-from wmr_formation_ros.bag import read_series
+from wmr_formation_ros.bag import read_messages, read_series
+from wmr_formation_ros.contract import REFERENCE
 from wmr_formation_ros.core.simulation import Scenario
 import yaml
 
@@ -123,9 +124,14 @@ def test_no_simulator_team_converges_on_external_plant_and_bag_metrics_match(cle
     sent = (stamps >= series['stamp_ns'][0]) & (stamps <= series['stamp_ns'][-1])
     assert len(index) > 0.9 * np.count_nonzero(sent)   # best effort may lose a few
     k0 = len(index) - metrics['window']['samples']   # the metrics' valid window
-    # it starts once the recorder holds the leader's reference: at once, or a few poses
-    # later when the reference matched late (14 poses = 0.28 s once on the 2-core VM)
-    assert k0 <= 50
+    # it starts at the first pose the bag's first leader reference covers: the external
+    # plant publishes before the bringup starts the leader, whose start-up took from
+    # 0.3 s to 2.3 s (14 to 115 poses) on the 2-core VM
+    references = read_messages(out / 'bag', [REFERENCE.name])[REFERENCE.name]
+    first = min(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+                for _recv, msg in references)
+    assert k0 == np.searchsorted(series['stamp_ns'], first)
+    assert (series['stamp_ns'][-1] - series['stamp_ns'][k0]) * 1e-9 > 8.0   # most of the run
     e_bag_steps = e_ext[index[k0:]]
     # the same float64 numbers (quaternion round trip ~1e-16): equal to rounding when the
     # bag holds every step; a lost best-effort pose (the bag holds the previous one)
