@@ -29,14 +29,21 @@ def params_files(scenario=1, variant='default', armed=True):
     return args + (['-p', 'arm_on_start:=true'] if armed else [])
 
 
-def start_node(exe, ros_args, env, log_dir, tag=None):
-    """Start ``python -m wmr_formation_ros.nodes.<exe> --ros-args ...``; output to a file."""
+def start_node(exe, ros_args, env, log_dir, tag=None, nice=0):
+    """
+    Start ``python -m wmr_formation_ros.nodes.<exe> --ros-args ...``; output to a file.
+
+    ``nice`` > 0 lowers its CPU priority (set at once, before it starts its threads):
+    a node started next to a running team on a 2-core machine then does not starve it.
+    """
     log_dir = Path(log_dir)
     log_dir.mkdir(parents=True, exist_ok=True)
     out = open(log_dir / f'{tag or exe}.log', 'w')
     proc = subprocess.Popen([sys.executable, '-m', f'wmr_formation_ros.nodes.{exe}',
                              '--ros-args', *ros_args], env=env, stdout=out,
                             stderr=subprocess.STDOUT, cwd=str(ROOT), start_new_session=True)
+    if nice:
+        os.setpriority(os.PRIO_PROCESS, proc.pid, nice)
     proc.log_path = log_dir / f'{tag or exe}.log'
     proc.log_file = out
     return proc
