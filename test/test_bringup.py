@@ -290,16 +290,18 @@ def test_run_without_bag_reads_the_followers_state_records(lockstep_run):
 
     The bringup then needs no ``controller_state`` message per step; its results
     (every metric, the controller signals of the series) equal those of the same
-    lockstep run recorded through the bag.
+    lockstep run recorded through the bag.  The progress display, shown here, reads
+    only ``/diagnostics`` (test_ros_monitor.py).
     """
     tmp = lockstep_run['tmp']
     domain = next_domain_id()
     env = make_ros_env(tmp / 'ros_log_nobag', domain)
     out = tmp / 'out_nobag'
     cmd = CLI + ['run', '1', '--params-file', str(two_robot_file(tmp)), '--duration', '3',
-                 '--output', str(out), '--domain-id', str(domain), '--no-progress']
+                 '--output', str(out), '--domain-id', str(domain)]   # with the progress bar
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=80, cwd=ROOT)
     assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert 'lockstep: 3.00/3.0 s sim' in proc.stderr, proc.stderr   # it ran to the end
     for robot in ('follower_1', 'follower_2'):
         rows = np.load(out / 'states' / f'{robot}.npy')
         assert rows.shape[0] >= 149 and np.isfinite(rows).any()

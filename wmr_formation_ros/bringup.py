@@ -256,7 +256,6 @@ def run_team(options, team, env, network, bag=None, stream=sys.stdout):
             os.environ.pop(key, None)
     domain_id = network.domain_id
     robots = team.robots
-    rho, theta = team.formation()
     part = '' if not options.only else f', part {",".join(options.only)}'
     print(f'team {robots} ({options.mode}, '
           f'{"simulator" if options.simulator else "hardware"}{part}) on '
@@ -274,7 +273,7 @@ def run_team(options, team, env, network, bag=None, stream=sys.stdout):
     failed, codes, states = [], [], {}
     start = time.perf_counter()
     try:
-        monitor = Monitor(domain_id, robots, rho, theta, options.simulator, bag,
+        monitor = Monitor(domain_id, robots, options.simulator, bag,
                           options.progress, states=team.states_dir is None)
         # Start order closes the recorder's start-up races.  The lockstep simulator
         # steps only once a /clock listener exists, and the only one is the leader
@@ -331,6 +330,9 @@ def run_team(options, team, env, network, bag=None, stream=sys.stdout):
                 bar.n = round(min(status[0], team.duration), 2)
                 bar.set_postfix_str(f'max |e| {status[1]:.3f} m', refresh=True)
         if bar is not None:
+            if sim is not None and sim.poll() == 0:   # the run's end (the leader reports ~1 Hz)
+                bar.n = bar.total
+                bar.refresh()
             bar.close()
         if stop['count']:
             print('interrupted, stopping the team', file=stream, flush=True)

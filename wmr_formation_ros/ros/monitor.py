@@ -3,9 +3,10 @@ The bringup's own rclpy node: progress display, controller-state collection, bag
 
 :class:`Monitor` runs one node on the team's domain (its own context) and
 
-* shows the progress: simulated time and the worst formation error ``||e_i||`` from
-  ``/<robot>/ground_truth`` (``pose`` without simulator) and the leader reference
-  (:meth:`Monitor.status`);
+* shows the progress: the leader's time and the worst formation error ``||e_i||``
+  the followers report, both read from ``/diagnostics`` (about one message per node
+  and second, :meth:`Monitor.status`: the display costs the team no delivery per
+  step, and the simulator builds no ``ground_truth`` for it);
 * collects every ``/<robot>/controller_state`` row, so that a run without a bag
   still has the controller's estimates, weights and commanded voltages
   (:meth:`Monitor.controller_states`);
@@ -15,8 +16,8 @@ The bringup's own rclpy node: progress display, controller-state collection, bag
 Without a bag the subscriptions are *passive*: they live on a node no executor
 spins and their samples are taken in batches when the progress is shown (four
 times a second) -- no Python callback per message, so the monitor costs the team
-almost no CPU.  The controller state is taken that way too (reliable, deep reader
-history); the progress topics keep only their newest sample.
+almost no CPU.  The controller state and ``/diagnostics`` are taken that way too
+(deep reader history: several nodes publish on ``/diagnostics``).
 """
 
 import importlib
@@ -25,12 +26,12 @@ import time
 import numpy as np
 
 from .. import contract
-from ..core.formation import output
-from ..core.geometry import quaternion_to_yaw
 from ..diagnostics import INDEX, SIZE
 
 START_RESEND = 0.5   # s: repeat an unanswered ~/start request (idempotent)
 STATE_DEPTH = 1000   # reader history of a passive controller_state subscription
+DIAGNOSTICS_DEPTH = 100   # of a passive /diagnostics one (~1 message per node and s)
+LEADER_ID = 'leader'   # hardware_id of the virtual leader's status (its ``leader_time``)
 
 
 def message_class(msgtype):
@@ -49,8 +50,6 @@ class Monitor:
         ROS domain of the team.
     robots : list of str
         Follower names.
-    rho, theta : array_like, shape (N,)
-        Formation vectors (m, rad), for the progress display.
     simulator : bool
         The team has a plant simulator (ground truth, ``/clock`` in lockstep).
     bag : BagWriter, optional
@@ -63,8 +62,7 @@ class Monitor:
 
     """
 
-    def __init__(self, domain_id, robots, rho, theta, simulator, bag=None, progress=True,
-                 states=True):
+    def __init__(self, domain_id, robots, simulator, bag=None, progress=True, states=True):
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.serialization import deserialize_message
@@ -85,12 +83,13 @@ class Monitor:
         self.passive = None if bag is not None else rclpy.create_node(
             'formation_bringup_progress', context=self.context,
             enable_rosout=False, start_parameter_services=False)
-        self.robots, self.rho, self.theta = list(robots), np.asarray(rho), np.asarray(theta)
+        self.robots = list(robots)
         self.bag = bag
-        self.source = contract.pose_source(simulator)
         self.latest = {}
         self.states = {r: [] for r in self.robots}   # raw controller_state rows (CDR)
-        self.first_stamp = None
+        self.diagnostics = []   # raw /diagnostics not yet read by status()
+        self.leader_time = None
+        self.errors = {r: float('nan') for r in self.robots}   # newest ||e_i|| reported
         topics = {}
         # wheel voltages first: within one wait the executor takes them before the
         # ground truth of the next step (bag.read_series aligns by receive order)
@@ -106,8 +105,7 @@ class Monitor:
             self.wanted = {contract.CONTROLLER_STATE.of(r) for r in self.robots} \
                 if states else set()
             if progress:
-                self.wanted |= {contract.REFERENCE.name} | {
-                    self.source.of(r) for r in self.robots}
+                self.wanted.add(contract.DIAGNOSTICS.name)
         else:
             self.wanted = set(topics)
         for name in topics:
@@ -130,7 +128,8 @@ class Monitor:
         durability = (DurabilityPolicy.TRANSIENT_LOCAL if topic.qos.transient_local
                       else DurabilityPolicy.VOLATILE)
         if self.passive is not None:
-            depth = STATE_DEPTH if topic is contract.CONTROLLER_STATE else 1
+            depth = {contract.CONTROLLER_STATE: STATE_DEPTH,
+                     contract.DIAGNOSTICS: DIAGNOSTICS_DEPTH}.get(topic, 1)
             self.subscriptions[name] = self.passive.create_subscription(
                 message_class(topic.msgtype), name, lambda _data: None,
                 QoSProfile(depth=depth, reliability=offered.reliability,
@@ -189,6 +188,8 @@ class Monitor:
     def _keep(self, name, topic, data):
         if topic is contract.CONTROLLER_STATE:
             self.states[name.split('/')[1]].append(data)
+        elif topic is contract.DIAGNOSTICS:
+            self.diagnostics.append(data)
         self.latest[name] = data
 
     def spin(self, seconds):
@@ -226,35 +227,31 @@ class Monitor:
         return out
 
     def status(self):
-        """Return ``(simulated seconds, max ||e_i||)`` from the newest messages, or None."""
-        from geometry_msgs.msg import PoseStamped
-        from nav_msgs.msg import Odometry
-        from trajectory_msgs.msg import MultiDOFJointTrajectory
-        from .conversions import msg_to_reference, time_to_ns
+        """
+        Return ``(leader time s, max ||e_i||)`` from the newest ``/diagnostics``, or None.
+
+        The time is the leader's ``leader_time`` (simulated in lockstep), the error
+        the largest ``||(e1, e2)||`` the followers report (their measured formation
+        error, NaN until one reports); None until the leader reported.
+        """
+        from diagnostic_msgs.msg import DiagnosticArray
         self.take()
-        raw = [self.latest.get(self.source.of(r)) for r in self.robots]
-        if raw[0] is None:
+        for data in self.diagnostics:
+            for status in self.deserialize(data, DiagnosticArray).status:
+                values = {kv.key: kv.value for kv in status.values}
+                try:
+                    if status.hardware_id == LEADER_ID and 'leader_time' in values:
+                        self.leader_time = float(values['leader_time'])
+                    elif status.hardware_id in self.errors and 'e1' in values:
+                        self.errors[status.hardware_id] = float(
+                            np.hypot(float(values['e1']), float(values['e2'])))
+                except (KeyError, ValueError):   # another node's status of that name
+                    continue
+        self.diagnostics.clear()
+        if self.leader_time is None:
             return None
-        odometry = self.source is contract.GROUND_TRUTH
-        cls = Odometry if odometry else PoseStamped
-        msgs = [self.deserialize(d, cls) if d is not None else None for d in raw]
-        stamp = time_to_ns(msgs[0].header.stamp)
-        if self.first_stamp is None:
-            self.first_stamp = stamp
-        t = (stamp - self.first_stamp) * 1e-9
-        reference = self.latest.get(contract.REFERENCE.name)
-        if reference is None:
-            return t, float('nan')
-        _s, _f, ref = msg_to_reference(self.deserialize(reference, MultiDOFJointTrajectory))
-        poses = np.full((len(self.robots), 3), np.nan)
-        for i, msg in enumerate(msgs):
-            if msg is None:
-                continue
-            pose = msg.pose.pose if odometry else msg.pose
-            q = pose.orientation
-            poses[i] = pose.position.x, pose.position.y, quaternion_to_yaw([q.x, q.y, q.z, q.w])
-        e = output(poses, self.rho, self.theta) - ref.p[:2]
-        return t, float(np.nanmax(np.linalg.norm(e, axis=1)))
+        errors = [e for e in self.errors.values() if np.isfinite(e)]
+        return self.leader_time, max(errors) if errors else float('nan')
 
     def close(self):
         """Destroy the node and shut its context down."""
