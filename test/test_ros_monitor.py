@@ -35,6 +35,7 @@ def test_progress_reads_leader_time_and_reported_errors(tmp_path):
         # a passive monitor with progress reads /diagnostics only: no pose, ground truth
         # or reference subscription, so the simulator builds no ground truth for it
         assert set(monitor.subscriptions) == {contract.DIAGNOSTICS.name}
+        receipt = monitor.last_receipt
         with ProbeNode(env) as probe:
             pub = probe.node.create_publisher(DiagnosticArray, contract.DIAGNOSTICS.name,
                                               qos.DIAGNOSTICS)
@@ -64,6 +65,8 @@ def test_progress_reads_leader_time_and_reported_errors(tmp_path):
             assert status == (12.5, pytest.approx(1.3))
             assert math.isnan(monitor.errors['follower_3'])
             assert monitor.errors['follower_1'] == pytest.approx(0.5)   # malformed: ignored
+            # /diagnostics goes on after the last step: it does not keep drain() waiting
+            assert monitor.last_receipt == receipt
     finally:
         monitor.close()
         release_domain(env['ROS_DOMAIN_ID'])

@@ -171,19 +171,25 @@ class Monitor:
                    else self.node.count_publishers(t) > 0 for t in names)
 
     def drain(self, quiet=0.5, timeout=15.0):
-        """Spin until no message arrived for ``quiet`` s (the recorder catches up)."""
+        """Spin until no per-step message arrived for ``quiet`` s (the recorder catches up)."""
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline and time.monotonic() - self.last_receipt < quiet:
             self.spin(0.05)
             self.take()
 
     def _on_raw(self, name, topic, data):
-        self.last_receipt = time.monotonic()
+        self._received(topic)
         if self.bag is not None:
             if self._lazy(topic):
                 self.bag.add(name, topic.msgtype, topic.qos.as_dict())
             self.bag.write(name, time.time_ns(), data)
         self._keep(name, topic, data)
+
+    def _received(self, topic):
+        # /diagnostics (~1 Hz per node) goes on after the last step: not a sign that the
+        # recorder is still catching up (drain would wait for its timeout)
+        if topic is not contract.DIAGNOSTICS:
+            self.last_receipt = time.monotonic()
 
     def _keep(self, name, topic, data):
         if topic is contract.CONTROLLER_STATE:
@@ -212,7 +218,7 @@ class Monitor:
                     taken = sub.handle.take_message(sub.msg_type, True)
                     if taken is None:
                         break
-                    self.last_receipt = time.monotonic()
+                    self._received(topic)
                     self._keep(name, topic, taken[0])
 
     def controller_states(self):
