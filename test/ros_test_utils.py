@@ -14,6 +14,22 @@ ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / 'config'
 
 
+def initial_formation_errors(scenario, poses):
+    """
+    ``||e_i||`` (N,) of ``poses`` (N, 3) against the scenario's leader at t = 0.
+
+    The leader holds that reference until it starts, and a plant record's first row
+    holds the initial poses (no command can act before the first pose is published):
+    whether a run had to converge, independent of when a recorder got its first reference.
+    """
+    import numpy as np
+    from wmr_formation_ros.core.formation import output
+    from wmr_formation_ros.core.leader import build_leader
+    leader = build_leader(scenario.leader_params()).reference(0.0)
+    rho, theta = scenario.formation()
+    return np.linalg.norm(output(np.asarray(poses), rho, theta) - leader.p[:2], axis=1)
+
+
 def params_files(scenario=1, variant='default', armed=True):
     """
     ``--params-file`` arguments of a shipped scenario (:func:`core.config.scenario_files`).

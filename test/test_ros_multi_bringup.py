@@ -15,7 +15,8 @@ import sys
 from conftest import next_domain_id, release_domain
 import numpy as np
 import pytest
-from ros_test_utils import ROOT
+from ros_test_utils import initial_formation_errors, ROOT
+from wmr_formation_ros.core.simulation import Scenario
 from wmr_formation_ros.results import load_series
 import yaml
 
@@ -82,11 +83,12 @@ def test_two_bringups_in_one_domain_form_one_team(tmp_path, ros_env):
     assert t[-1] > DURATION - 2.0
     assert np.all(np.isfinite(error[last])) and error[last].max() < ERROR_BOUND, \
         error[last].max(axis=0)
-    first = int(np.argmax(np.all(np.isfinite(error), axis=1)))
-    # it did have to converge: at least one robot started far from its place (the
-    # simulator's record may get the leader's reference after the followers, which start
-    # first, began to move: one of them was once at 0.28 m in the first finite sample)
-    assert error[first].max() > 1.0
+    # it did have to converge: the record starts at the initial poses, far from the slots
+    # (not the first row with a reference: the followers start first, in the other part,
+    # and one was once at 0.28 m when the simulator's record got the leader's reference)
+    scenario = Scenario.load(1, extra=[str(two)])
+    assert series['pose'][0] == pytest.approx(scenario.initial_poses())
+    assert initial_formation_errors(scenario, series['pose'][0]).min() > 1.0
     assert json.loads((tmp_path / 'base' / 'metrics.json').read_text())
 
 

@@ -4,7 +4,8 @@ from conftest import make_ros_env
 import numpy as np
 import pytest
 from rclpy.qos import ReliabilityPolicy
-from ros_test_utils import params_files, ProbeNode, start_node, stop_nodes
+from ros_test_utils import (initial_formation_errors, params_files, ProbeNode, start_node,
+                            stop_nodes)
 from std_srvs.srv import Trigger
 
 from wmr_formation_ros.core.simulation import Scenario
@@ -103,10 +104,13 @@ def test_realtime_scenario_1_converges(team):
     last = t >= t[-1] - LAST
     assert np.all(np.isfinite(error[last]))
     assert error[last].max() < ERROR_BOUND, error[last].max(axis=0)
-    # it did have to converge: the first step with a leader reference (the simulator's
-    # reference subscription can match the leader a few s late: DDS discovery)
+    # it did have to converge: the record starts at the initial poses, far from the slots
+    # of the leader's held start (not the first row with a reference: the simulator's
+    # reference subscription can match the leader a few s late, DDS discovery)
+    scenario = team['scenario']
+    assert series['pose'][0] == pytest.approx(scenario.initial_poses())
+    assert initial_formation_errors(scenario, series['pose'][0]).min() > 1.0
     first = int(np.argmax(np.all(np.isfinite(error), axis=1)))
     assert first < len(t) // 2
-    assert error[first].min() > 1.0
     assert np.abs(series['u']).max() <= VOLTAGE_LIMIT
     assert np.abs(series['u']).max() > 1.0   # the followers did drive

@@ -52,8 +52,9 @@ DROP, JITTER = 0.2, 0.005
 BOUND = 0.3            # m, see the module docstring
 LIMIT = 24.0
 POSE_TIMEOUT, REFERENCE_TIMEOUT, COMMAND_TIMEOUT, PERIOD = 0.5, 0.5, 0.2, 0.02
-SLACK = 0.25           # s of DDS/scheduling latency tolerated (0.15 s was exceeded once by
-#                        one command of follower_1 in a fresh-clone run on the 2-core VM)
+SLACK = 0.25           # s a node may act late on its own deadline (scheduling on the 2-core
+#                        VM); deadlines are read from the nodes' logs, not from this
+#                        process's receive times (0.15 s was exceeded once by those)
 NEW_RHO, NEW_THETA = 2.0, -np.pi / 6
 TIMES = {'B': 9.0, 'B_end': 11.0, 'C': 13.0, 'C_end': 14.5, 'D': 18.0, 'E': 24.0,
          'end': 31.0}
@@ -174,14 +175,20 @@ def run(tmp_path_factory):
             followers['follower_1'].wait(5)
             mark('D')
             followers['follower_1_restarted'] = follower('follower_1', 'follower_1_restarted')
-            spin(t0 + TIMES['E'])
+            spin(t0 + TIMES['E'] - 2.0)
             setter = node.create_client(SetParameters,
                                         '/follower_2/follower_controller/set_parameters')
+            spin(t0 + TIMES['E'], setter.service_is_ready)
             future = setter.call_async(SetParameters.Request(parameters=_params(
                 [('formation.rho', NEW_RHO), ('formation.theta', NEW_THETA)])))
             mark('E')                                # E: formation change
             spin(t0 + TIMES['end'])
-            assert future.done() and all(r.successful for r in future.result().results)
+            # a response can be lost while the service still discovers our reader: the
+            # follower's log says whether the change was applied
+            applied = f'formation -> rho={NEW_RHO} theta={NEW_THETA} over' in \
+                output_of(followers['follower_2'])
+            assert (future.done() and all(r.successful for r in future.result().results)) \
+                or applied
             mark('end')
             data['alive'] = {r: p.poll() is None for r, p in followers.items()
                              if r != 'follower_1'}
@@ -285,23 +292,37 @@ def test_team_converges_with_dropped_and_jittered_poses(run):
 @pytest.mark.ros
 @pytest.mark.timeout(120)
 def test_lost_pose_stream_brakes_that_robot_only(run):
+    """
+    follower_2's poses stop: the simulator brakes it, then its own watchdog fails safe.
+
+    The deadlines are the nodes' own: each logs the gap it measured when it acted
+    (this process, which relays the poses, may itself be late on a loaded machine);
+    the test's clock gives the causal lower bounds.
+    """
     last_mono, last_wall = run['B_last']
-    timeout_at = last_mono + POSE_TIMEOUT
-    after = [(t, v) for t, v in run['volts']['follower_2'] if last_mono + 0.05 < t < run['B_end']]
-    zeros = [t for t, v in after if not v.any()]
-    assert zeros, 'follower_2 sent no zero voltages after its poses stopped'
-    assert timeout_at - 0.02 <= zeros[0] <= timeout_at + PERIOD + SLACK, zeros[0] - last_mono
-    assert all(not v.any() for t, v in after if t > timeout_at + SLACK)
-    assert len([t for t in zeros if t > timeout_at + SLACK]) > 30   # kept at zero
-    # the simulator brakes on its own command_timeout before the follower's watchdog
+    b, b_end = _wall(run, 'B') * 1e-9, _wall(run, 'B_end') * 1e-9
+    failsafe = _log_lines(run['logs']['follower_2'], ('fail-safe: pose timeout',), b, b_end)
+    assert failsafe, run['logs']['follower_2']
+    t_fail, text = failsafe[0]
+    gap = float(re.search(r'\(([0-9.]+) s without pose\)', text).group(1))
+    assert POSE_TIMEOUT <= gap <= POSE_TIMEOUT + PERIOD + SLACK, text   # its own deadline
+    assert t_fail >= last_wall * 1e-9 + POSE_TIMEOUT                   # after the last pose
+    # from its first zero on, follower_2 sends only zeros until its poses return (order)
+    after = [(t, v) for t, v in run['volts']['follower_2'] if last_mono < t < run['B_end']]
+    first = next((k for k, (_t, v) in enumerate(after) if not v.any()), None)
+    assert first is not None, 'follower_2 sent no zero voltages after its poses stopped'
+    assert all(not v.any() for _t, v in after[first:])
+    assert len(after) - first > 30   # kept at zero (~75 sent in 1.5 s)
+    # the simulator brakes on its own command_timeout, before the follower's watchdog
+    braked = _log_lines(run['logs']['sim'], ('follower_2: no voltage command',), b, b_end)
+    assert braked, run['logs']['sim']
+    t_brake, text = braked[0]
+    gap = float(re.search(r'command for ([0-9.]+) s', text).group(1))
+    assert COMMAND_TIMEOUT <= gap <= COMMAND_TIMEOUT + PERIOD + SLACK, text
+    assert t_brake < t_fail
     u2 = run['series']['u'][:, 1]
-    brake = _window(run, last_wall + int((COMMAND_TIMEOUT + 0.06) * 1e9),
-                    last_wall + int((POSE_TIMEOUT - 0.05) * 1e9))
-    assert brake.sum() >= 5 and not u2[brake].any(), u2[brake]
-    held = _window(run, last_wall + int((POSE_TIMEOUT + SLACK) * 1e9),
-                   _wall(run, 'B_end', -2 * PERIOD))
-    assert not u2[held].any()
-    assert 'follower_2: no voltage command' in run['logs']['sim']
+    brake = _window(run, int((t_brake + PERIOD) * 1e9), _wall(run, 'B_end', -2 * PERIOD))
+    assert brake.sum() >= 50 and not u2[brake].any(), u2[brake]   # and stays braked
     err = _errors(run)
     others = _window(run, _wall(run, 'B'), _wall(run, 'B_end'))
     assert err[others, 0].max() < BOUND   # follower_1 keeps formation
@@ -311,16 +332,28 @@ def test_lost_pose_stream_brakes_that_robot_only(run):
 @pytest.mark.ros
 @pytest.mark.timeout(120)
 def test_frozen_leader_fails_everyone_safe_then_resumes(run):
+    """The leader freezes (SIGSTOP): every follower's own watchdog fails safe (its log)."""
+    c, c_end = _wall(run, 'C') * 1e-9, _wall(run, 'C_end') * 1e-9
+    failed_at = []
     for r in ROBOTS:
-        volts = run['volts'][r]
-        failing = [v for t, v in volts
-                   if run['C'] + REFERENCE_TIMEOUT + SLACK < t < run['C_end']]
-        assert len(failing) > 20 and all(not v.any() for v in failing), r
-        resumed = [v for t, v in volts if run['C_end'] + 0.5 < t < run['C_end'] + 2.0]
+        lines = _log_lines(run['logs'][r], ('fail-safe: reference timeout',), c, c_end)
+        assert lines, (r, run['logs'][r])
+        t_fail, text = lines[0]
+        gap = float(re.search(r'\(([0-9.]+) s without reference\)', text).group(1))
+        assert REFERENCE_TIMEOUT <= gap <= REFERENCE_TIMEOUT + PERIOD + SLACK, (r, text)
+        failed_at.append(t_fail)
+        # from its first zero after C on, only zeros until the leader continues (order)
+        volts = [v for t, v in run['volts'][r] if run['C'] < t < run['C_end']]
+        first = next((k for k, v in enumerate(volts) if not v.any()), None)
+        assert first is not None and len(volts) - first > 20, r
+        assert all(not v.any() for v in volts[first:]), r
+        resumed = [v for t, v in run['volts'][r] if run['C_end'] < t < run['D']]
         assert any(v.any() for v in resumed), r
+        assert _log_events(run['logs'][r], ('resumed control after fail-safe',), c_end,
+                           _wall(run, 'D') * 1e-9), r
     u = run['series']['u']
     # a record row holds its voltages for the period after its stamp
-    frozen = _window(run, _wall(run, 'C', REFERENCE_TIMEOUT + SLACK),
+    frozen = _window(run, int((max(failed_at) + 2 * PERIOD) * 1e9),
                      _wall(run, 'C_end', -2 * PERIOD))
     assert frozen.sum() > 20 and not u[frozen].any()
     err = _errors(run)

@@ -248,7 +248,7 @@ class PlantSimulator(FormationNode):
 
     def _on_start(self, _request, response):
         """``~/start``: allow the lockstep run to take step 0 once the team is connected."""
-        response.success = not self.started
+        response.success = True   # idempotent, as the leader's: a caller may repeat it
         response.message = 'already running' if self.started else 'starting when connected'
         self.start_requested = True
         return response

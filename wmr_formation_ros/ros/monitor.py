@@ -145,25 +145,11 @@ class Monitor:
 
     def start_simulator(self, stop, timeout=30.0):
         """Call the lockstep simulator's ``~/start`` and wait for the answer."""
-        from std_srvs.srv import Trigger
-        client = self.node.create_client(Trigger, contract.START_SERVICE)
-        deadline = time.monotonic() + timeout
-        while not client.service_is_ready():
-            if stop['count'] or time.monotonic() > deadline:
-                raise RuntimeError(f'{contract.START_SERVICE} is not available')
-            self.spin(0.05)
-        future = client.call_async(Trigger.Request())
-        resend = time.monotonic() + START_RESEND
-        while not future.done():
-            if stop['count'] or time.monotonic() > deadline:
-                raise RuntimeError(f'{contract.START_SERVICE} did not answer')
-            if time.monotonic() > resend:
-                # a response can be lost while the server still discovers our reader
-                # (the request started the run; a repeated one answers 'already running')
-                future = client.call_async(Trigger.Request())
-                resend = time.monotonic() + START_RESEND
-            self.spin(0.05)
-        self.node.destroy_client(client)
+        from .team_arming import call_trigger
+        # a response can be lost while the server still discovers our reader (the request
+        # started the run; a repeated one answers 'already running')
+        call_trigger(self.node, contract.START_SERVICE, self.spin, timeout,
+                     lambda: bool(stop['count']), resend=START_RESEND)
 
     def matched(self, names):
         """Return whether every topic of ``names`` has a (matched) publisher."""

@@ -12,6 +12,8 @@ import time
 from std_srvs.srv import Trigger
 
 RETRY_S = 0.5   # s between two calls to a follower that refused
+RESEND_S = 1.0  # s without an answer before the same (idempotent) request is sent again:
+#                 a response is lost when the server still discovers the client's reader
 
 
 def arm_service(robot):
@@ -39,6 +41,7 @@ def arm_team(node, robots, spin, timeout, stop=lambda: False):
     """
     clients = {r: node.create_client(Trigger, arm_service(r)) for r in robots}
     answers, futures, next_call = {}, {}, dict.fromkeys(robots, 0.0)
+    sent = {}
     armed = set()
     deadline = time.monotonic() + float(timeout)
     try:
@@ -50,10 +53,11 @@ def arm_team(node, robots, spin, timeout, stop=lambda: False):
                 raise RuntimeError(f'followers not armed after {timeout:g} s: '
                                    + ', '.join(missing))
             for robot, client in clients.items():
-                if robot in armed or robot in futures or now < next_call[robot] \
+                pending = robot in futures and now - sent[robot] < RESEND_S
+                if robot in armed or pending or now < next_call[robot] \
                         or not client.service_is_ready():
                     continue
-                futures[robot] = client.call_async(Trigger.Request())
+                futures[robot], sent[robot] = client.call_async(Trigger.Request()), now
             spin(0.05)
             for robot, future in list(futures.items()):
                 if not future.done():
@@ -71,19 +75,27 @@ def arm_team(node, robots, spin, timeout, stop=lambda: False):
             node.destroy_client(client)
 
 
-def call_trigger(node, service, spin, timeout):
-    """Call a ``std_srvs/Trigger`` service once; return its message (RuntimeError if refused)."""
+def call_trigger(node, service, spin, timeout, stop=lambda: False, resend=RESEND_S):
+    """
+    Call an idempotent ``std_srvs/Trigger`` service; return its message.
+
+    The request is sent again after ``resend`` s without an answer (a lost response);
+    RuntimeError if refused, not answered within ``timeout`` s, or ``stop()``.
+    """
     client = node.create_client(Trigger, service)
     deadline = time.monotonic() + float(timeout)
     try:
         while not client.service_is_ready():
-            if time.monotonic() > deadline:
+            if stop() or time.monotonic() > deadline:
                 raise RuntimeError(f'{service} is not available after {timeout:g} s')
             spin(0.05)
-        future = client.call_async(Trigger.Request())
+        future, sent = client.call_async(Trigger.Request()), time.monotonic()
         while not future.done():
-            if time.monotonic() > deadline:
+            now = time.monotonic()
+            if stop() or now > deadline:
                 raise RuntimeError(f'{service} did not answer within {timeout:g} s')
+            if now - sent >= resend:
+                future, sent = client.call_async(Trigger.Request()), now
             spin(0.05)
         result = future.result()
         if not result.success:
