@@ -7,6 +7,7 @@ references, reports the fail-safe in ``/diagnostics`` and never publishes a
 non-finite or over-limit voltage nor exits.
 """
 
+import re
 import signal
 import subprocess
 import sys
@@ -35,6 +36,7 @@ POSE_TIMEOUT = 0.5
 PERIOD = 0.02
 # The follower runs on the wall clock: stamps are "now"; the probe shares the machine.
 SLACK = 0.15   # s of scheduling/DDS latency allowed on a loaded 2-core machine
+TIMEOUT_LINE = re.compile(r'fail-safe: pose timeout \(([0-9.]+) s without pose\)')
 
 
 class Driver:
@@ -81,6 +83,7 @@ class Driver:
         """Publish a pose (re-sent if lost) and return its controller-state row."""
         t = to_s(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
         first = len(self.states)
+        self.first_publish = time.monotonic()   # before the follower can have received it
 
         def answer():
             return next((r for r in self.states[first:] if r[INDEX['t']] == t), None)
@@ -244,21 +247,25 @@ def test_bad_references_fail_safe(follower):
 @pytest.mark.timeout(60)
 def test_pose_timeout_zeroes_then_reinitialises(follower):
     proc, d = follower
+    earlier = len(TIMEOUT_LINE.findall(output_of(proc)))
     for _ in range(10):
         row = d.good()
-    sent = time.monotonic()
+    sent = d.first_publish   # the last pose was published after this
     assert np.abs(row[[INDEX['z_dot_hat1'], INDEX['z_dot_hat2']]]).max() > 0.0
     d.probe.spin_for(0.05)   # the answer to the last pose
     count = len(d.voltages)
     # references keep coming (50 Hz), poses stop
-    deadline = sent + POSE_TIMEOUT + 1.0
+    deadline = time.monotonic() + POSE_TIMEOUT + 1.0
     while time.monotonic() < deadline:
         d.reference(d.now_ns())
         d.probe.spin_for(PERIOD)
     after = [(t - sent, u) for t, u in d.voltages[count:]]
     zeros = [t for t, u in after if not u.any()]
     assert zeros, 'no zero voltages after the pose timeout'
-    assert POSE_TIMEOUT - 0.01 <= zeros[0] <= POSE_TIMEOUT + PERIOD + SLACK, zeros[0]
+    assert zeros[0] >= POSE_TIMEOUT   # causal: not before the deadline
+    # the deadline as the follower measured it (this process may receive late)
+    gaps = [float(g) for g in TIMEOUT_LINE.findall(output_of(proc))[earlier:]]
+    assert gaps and POSE_TIMEOUT <= gaps[0] <= POSE_TIMEOUT + PERIOD + SLACK, gaps
     assert all(not u.any() for _, u in after)          # nothing but zeros
     assert len(zeros) >= 0.5 * (1.0 - SLACK) / PERIOD  # kept at zero, ~ control rate
     d.probe.spin_for(0.05)
