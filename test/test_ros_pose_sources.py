@@ -167,18 +167,21 @@ def test_a_mocap_frame_that_is_not_world_frame_is_explained(team):
 
 @pytest.mark.ros
 @pytest.mark.timeout(120)
-@pytest.mark.parametrize('offset_ms', [+50, -50])
+@pytest.mark.parametrize('offset_ms', [+100, -100])
 def test_pose_age_reports_a_clock_offset_and_the_follower_keeps_controlling(team, offset_ms):
     first = len(team.diag['follower_1'])
+    others_first = len(team.diag['follower_2'])
     rows = team.run(2.6, offset_ns=offset_ms * MS)['follower_1']
     assert _moves(rows)   # within max_future_stamp / reference_timeout: still controlled
     # the newest periodic report while the shifted stream ran (the window is 1 s)
     status = team.diag['follower_1'][first:][-1]
     values = _values(status)
     p50, worst = float(values['pose_age_p50_ms']), float(values['pose_age_max_ms'])
-    # age = node clock - stamp: stamps 50 ms ahead give -50 ms (plus the latency)
-    assert -offset_ms - 5 < p50 < -offset_ms + 25, values
+    # age = node clock - stamp: stamps 100 ms ahead give -100 ms plus the latency, which
+    # follower_2 (unshifted, same publisher, same moments) measures alone: the difference
+    # is the offset, whatever the latency on a loaded machine (100 ms >> max_pose_age 30)
+    others = _values(team.diag['follower_2'][others_first:][-1])
+    latency = float(others['pose_age_p50_ms'])
+    assert p50 - latency == pytest.approx(-offset_ms, abs=20), (values, others)
     assert worst >= p50
     assert status.level == bytes([WARN]) and 'max_pose_age' in status.message
-    others = _values(team.diag['follower_2'][-1])   # unshifted: the latency only
-    assert abs(float(others['pose_age_p50_ms'])) < 25
