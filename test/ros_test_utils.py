@@ -120,12 +120,24 @@ class ProbeNode:
         while time.monotonic() < deadline:
             self.executor.spin_once(timeout_sec=0.01)
 
-    def call(self, client, request, timeout=10.0):
-        """Call a service and return its response."""
+    def call(self, client, request, timeout=10.0, resend=None):
+        """
+        Call a service and return its response.
+
+        ``resend`` (s): send an idempotent request again when it was not answered for
+        that long (a response is lost while the server still discovers our reader).
+        """
         self.spin_until(lambda: client.service_is_ready(), timeout, client.srv_name)
-        future = client.call_async(request)
-        self.spin_until(future.done, timeout, f'response of {client.srv_name}')
-        return future.result()
+        deadline = time.monotonic() + timeout
+        while True:
+            future = client.call_async(request)
+            wait = timeout if resend is None else min(resend, deadline - time.monotonic())
+            try:
+                self.spin_until(future.done, max(wait, 0.0), f'response of {client.srv_name}')
+                return future.result()
+            except AssertionError:
+                if resend is None or time.monotonic() >= deadline:
+                    raise
 
 
 def connect_follower(probe, robot, answer_topic):

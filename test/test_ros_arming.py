@@ -92,7 +92,7 @@ class Driver:
         return dict({kv.key: kv.value for kv in s.values}, level=s.level[0], message=s.message)
 
     def trigger(self, client):
-        return self.probe.call(client, Trigger.Request(), timeout=20)
+        return self.probe.call(client, Trigger.Request(), timeout=20, resend=1.0)
 
     def arm(self, timeout=20.0):
         """Send steps and call ``~/arm`` until it succeeds (the reference may match late)."""

@@ -43,7 +43,7 @@ def team(tmp_path_factory):
             probe.spin_until(lambda: expected <= names(), 30, 'the team nodes')
             probe.spin_for(0.5)
             client = probe.node.create_client(Trigger, '/virtual_leader/start')
-            response = probe.call(client, Trigger.Request())
+            response = probe.call(client, Trigger.Request(), resend=1.0)
             assert response.success, response.message
             yield {'probe': probe, 'sim': sim, 'procs': procs, 'record': record,
                    'scenario': scenario, 'tmp': tmp, 'expected_nodes': expected,

@@ -144,7 +144,7 @@ def test_leader_names_missing_followers_after_ready_timeout_and_keeps_holding(
             probe.spin_for(0.5)
             assert refs and not any(_moving(m) for m in refs)   # still holding
             response = probe.call(node.create_client(Trigger, '/virtual_leader/start'),
-                                  Trigger.Request())
+                                  Trigger.Request(), resend=1.0)
             assert response.success
             probe.spin_until(lambda: _moving(refs[-1]), 10, 'a moving reference')
     finally:

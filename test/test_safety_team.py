@@ -149,7 +149,7 @@ def run(tmp_path_factory):
                                          and node.count_publishers(f'/{r}/pose') > 0
                                          for r in ROBOTS), 40, 'the team')
             start = probe.node.create_client(Trigger, '/virtual_leader/start')
-            assert probe.call(start, Trigger.Request()).success
+            assert probe.call(start, Trigger.Request(), resend=1.0).success
             relay.queue.clear()   # poses taken while waiting: no burst of stale ones
             t0 = time.monotonic()
             data['t0'], data['wall']['t0'] = t0, time.time_ns()
@@ -336,11 +336,16 @@ def test_frozen_leader_fails_everyone_safe_then_resumes(run):
     c, c_end = _wall(run, 'C') * 1e-9, _wall(run, 'C_end') * 1e-9
     failed_at = []
     for r in ROBOTS:
-        lines = _log_lines(run['logs'][r], ('fail-safe: reference timeout',), c, c_end)
+        # whichever check sees it first: the watchdog (no reference received for
+        # reference_timeout) or the next pose (its stamp that far after the reference's)
+        lines = _log_lines(run['logs'][r], ('fail-safe: reference timeout',
+                                            'fail-safe: leader reference stale'), c, c_end)
         assert lines, (r, run['logs'][r])
         t_fail, text = lines[0]
-        gap = float(re.search(r'\(([0-9.]+) s without reference\)', text).group(1))
-        assert REFERENCE_TIMEOUT <= gap <= REFERENCE_TIMEOUT + PERIOD + SLACK, (r, text)
+        gap = abs(float(re.search(r'\((-?[0-9.]+) s (without reference|from the pose)',
+                                  text).group(1)))
+        assert REFERENCE_TIMEOUT - 0.001 <= gap <= REFERENCE_TIMEOUT + PERIOD + SLACK, \
+            (r, text)   # (printed to 1 ms)
         failed_at.append(t_fail)
         # from its first zero after C on, only zeros until the leader continues (order)
         volts = [v for t, v in run['volts'][r] if run['C'] < t < run['C_end']]
