@@ -89,6 +89,9 @@ def _isolate_process_env():
 _isolate_process_env()
 
 
+LOG_FORMAT = '[{severity}] [{time}] [{name}]: {message}'
+
+
 def make_ros_env(log_dir, domain_id=None, base=None):
     """
     Build an environment for a ROS 2 subprocess (:func:`wmr_formation_ros.processes.child_env`).
@@ -100,8 +103,12 @@ def make_ros_env(log_dir, domain_id=None, base=None):
     """
     log_dir = Path(log_dir)
     log_dir.mkdir(parents=True, exist_ok=True)
-    return child_env(next_domain_id() if domain_id is None else domain_id, log_dir, base,
-                     keep_log_dir=False)
+    env = child_env(next_domain_id() if domain_id is None else domain_id, log_dir, base,
+                    keep_log_dir=False)
+    # tests read the nodes' log lines (their own deadlines): rcutils' default format,
+    # whatever the caller's environment sets
+    env['RCUTILS_CONSOLE_OUTPUT_FORMAT'] = LOG_FORMAT
+    return env
 
 
 @pytest.fixture

@@ -95,9 +95,18 @@ def converged(result):
 
 
 def tracking(result):
-    """Return the rms formation error norm per follower from 6 s after the start to the stop."""
-    stamps, end = result['stamps'], result['end']
-    window = (stamps > stamps[0] + 6e9) & (stamps <= end - 0.5e9)
+    """
+    Return the rms formation error norm per follower from 6 s after the leader moved.
+
+    Counted from the leader's first moving reference, not from the plant's first pose:
+    how long the bringup takes to start the leader and arm the team varies from run to
+    run on a loaded machine, and would move the window into the re-approach.
+    """
+    stamps, end, refs = result['stamps'], result['end'], result['ext']['references']
+    moving = refs[np.hypot(refs[:, 3], refs[:, 4]) > 1e-9, 0]
+    assert moving.size, 'the leader never moved'
+    window = (stamps > moving.min() + 6e9) & (stamps <= end - 0.5e9)
+    assert np.count_nonzero(window) > 250   # > 5 s of the 16 s
     return np.sqrt(np.mean(np.square(result['norm'][window]), axis=0))
 
 
