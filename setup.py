@@ -43,6 +43,8 @@ setup(
             'plant_simulator = wmr_formation_ros.nodes.plant_simulator:main',
             'formation_visualizer = '
             'wmr_formation_ros.nodes.formation_visualizer:main',
+            'command_guard = wmr_formation_ros.nodes.command_guard:main',
+            'team_guard = wmr_formation_ros.nodes.team_guard:main',
         ],
     },
 )

@@ -68,19 +68,31 @@ POSE = Topic('pose', 'geometry_msgs/msg/PoseStamped', SENSOR_DATA)
 GROUND_TRUTH = Topic('ground_truth', 'nav_msgs/msg/Odometry', RELIABLE)
 WHEEL_VOLTAGES = Topic('wheel_voltages', 'std_msgs/msg/Float64MultiArray', RELIABLE)
 CONTROLLER_STATE = Topic('controller_state', 'std_msgs/msg/Float64MultiArray', RELIABLE)
+# the same command with the stamp of the pose it answers (issue #19): sensor_msgs/JointState,
+# name = (right wheel joint, left wheel joint), effort = (u_right, u_left) in volts; the robot's
+# command_guard rejects a stale one by its stamp (Float64MultiArray cannot carry one)
+WHEEL_VOLTAGES_STAMPED = Topic('wheel_voltages_stamped', 'sensor_msgs/msg/JointState', RELIABLE)
 # global
 REFERENCE = Topic('/leader/reference', 'trajectory_msgs/msg/MultiDOFJointTrajectory', LATCHED)
 CLOCK = Topic('/clock', 'rosgraph_msgs/msg/Clock', LATCHED)
 DIAGNOSTICS = Topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', RELIABLE)
 MARKERS = Topic('/formation/markers', 'visualization_msgs/msg/MarkerArray', RELIABLE)
+# team safety (issue #19): the team stop latch (true = stopped: every follower disarms, the
+# leader pauses; false = released, nobody moves until armed again) and the operator heartbeat
+TEAM_ESTOP = Topic('/team/estop', 'std_msgs/msg/Bool', QoS(depth=1, transient_local=True))
+TEAM_HEARTBEAT = Topic('/team/heartbeat', 'std_msgs/msg/Empty', RELIABLE)
 # written by the bag writer only (the parameter files' contents)
 CONFIG = Topic('/formation/config', 'std_msgs/msg/String', QoS(depth=1, transient_local=True))
 
 ROBOT_TOPICS = (POSE, WHEEL_VOLTAGES, CONTROLLER_STATE, GROUND_TRUTH)
-BY_NAME = {t.name: t for t in (POSE, GROUND_TRUTH, WHEEL_VOLTAGES, CONTROLLER_STATE,
-                               REFERENCE, CLOCK, DIAGNOSTICS, MARKERS, CONFIG)}
+BY_NAME = {t.name: t for t in (POSE, GROUND_TRUTH, WHEEL_VOLTAGES, WHEEL_VOLTAGES_STAMPED,
+                               CONTROLLER_STATE, REFERENCE, CLOCK, DIAGNOSTICS, MARKERS,
+                               CONFIG, TEAM_ESTOP, TEAM_HEARTBEAT)}
 
 START_SERVICE = '/plant_simulator/start'   # std_srvs/srv/Trigger of a lockstep simulator
+# std_srvs/srv/Trigger services of the team_guard node (issue #19)
+TEAM_STOP_SERVICE = '/team/stop'         # latch the team stop (publishes true on /team/estop)
+TEAM_RELEASE_SERVICE = '/team/release'   # release it (refused while a violation persists)
 
 
 def pose_source(simulator):
@@ -151,6 +163,12 @@ _REQUESTS = {
     (GROUND_TRUTH.name, False): (ANY_PUBLISHER, 'only displayed'),
     (DIAGNOSTICS.name, False): (QoS(depth=100, reliable=False),
                                 'the leader reads the states of a whole team'),
+    (TEAM_ESTOP.name, False): (QoS(depth=1, transient_local=True),
+                               'a node that starts after a team stop must still see it: '
+                               'the stop latch needs a reliable, transient-local publisher'),
+    (TEAM_HEARTBEAT.name, False): (ANY_PUBLISHER, 'only its arrival time counts'),
+    (WHEEL_VOLTAGES_STAMPED.name, False): (ANY_PUBLISHER, 'a stale command is rejected by '
+                                           'its stamp; the newest one is held'),
 }
 
 
