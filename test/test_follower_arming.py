@@ -148,11 +148,16 @@ def armed():
     return f
 
 
-def test_a_leader_reset_is_followed_by_a_smooth_reapproach_not_a_dash(armed):
+def test_a_leader_reset_disarms_then_arming_reapproaches_smoothly_not_a_dash(armed):
     f = armed
     far = LEADER + np.array([3.0, -2.0, 0.0])     # ~/reset: the reference jumps 3.6 m
     f.ref(f.now + 10 * MS, p=far)
-    assert any('jumped 3.6' in t for t in f.logs('warning'))
+    assert any('leader restarted' in t and 'jumped 3.6' in t for t in f.logs('warning'))
+    assert not f.sup.armed   # issue #19: a leader restart never drives the robot by itself
+    for _ in range(3):
+        assert f.step(p=far).action is Action.ZERO
+    assert f.sup.mode is Mode.DISARMED and 'leader restarted' in f.sup.message
+    assert f.sup.arm().success
     distance = np.hypot(*(output(POSE, RHO, THETA) - far[:2]))
     speeds = []
     for _ in range(int(PEAK_RATE * distance / SPEED / 0.02) + 2):
@@ -239,7 +244,8 @@ def test_disarm_zeroes_and_rearming_restarts_the_observer(armed):
 VIEW = {'pose_timeout': 0.5, 'reference_timeout': 0.5, 'formation.transition_time': 3.0,
         'control_period': 0.02, 'hardware_voltage_limit': 24.0, 'max_future_stamp': 0.25,
         'quaternion_tolerance': 0.01, 'voltage_limit': 24.0, 'arm_ramp_time': 2.0,
-        'reference_jump': 0.05, 'reapproach_speed': 0.5}
+        'reference_jump': 0.05, 'reapproach_speed': 0.5, 'resume_window': 1.0,
+        'controller': 'proposed', 'proposed.k_p': [2.0, 2.0]}
 
 
 @pytest.mark.parametrize('name', sorted(check.UPPER))
@@ -264,4 +270,14 @@ def test_safety_parameters_are_locked_while_armed(name):
 def test_voltage_limit_may_only_be_lowered_while_armed():
     assert check.armed_change_error(VIEW, {'voltage_limit': 12.0}) is None
     assert 'only be lowered' in check.armed_change_error(VIEW, {'voltage_limit': 24.5})
-    assert check.armed_change_error(VIEW, {'proposed.k_p': [1.0, 1.0]}) is None
+    assert check.armed_change_error(VIEW, {'formation.transition_time': 1.0}) is None
+
+
+@pytest.mark.parametrize('change', [{'proposed.k_p': [1.0, 1.0]}, {'controller': 'comparison'},
+                                    {'robot.mass': 9.0}, {'observer.epsilon': 0.01}])
+def test_gains_and_the_controller_are_refused_while_armed_unless_allowed(change):
+    reason = check.armed_change_error(VIEW, change)
+    assert 'cannot change while armed' in reason and 'allow_live_gain_changes' in reason
+    assert check.armed_change_error(VIEW, change, allow_gains=True) is None
+    same = {'proposed.k_p': [2.0, 2.0]}   # re-setting a value is no change
+    assert check.armed_change_error(VIEW, same) is None

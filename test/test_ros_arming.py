@@ -194,6 +194,15 @@ def test_two_leaders_fail_safe_until_one_remains(disarmed):
     count = len(d.states)
     d.steps(20)
     rows = np.array(d.states[count:])
+    # the fail-safe outlasted resume_window (1 s, issue #19): disarmed, nothing moves
+    assert not np.any(rows[:, [INDEX['u_r'], INDEX['u_l']]])
+    d.probe.spin_until(lambda: d.diagnostics[-1].message.startswith('disarmed'), 10,
+                       'disarmed after the long fail-safe')
+    assert 'resume_window' in d.diagnostics[-1].message
+    d.arm()
+    count = len(d.states)
+    d.steps(20)
+    rows = np.array(d.states[count:])
     assert np.any(rows[:, INDEX['failsafe']] == 0.0)
 
 

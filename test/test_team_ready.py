@@ -43,3 +43,21 @@ def test_time_out_names_the_missing_followers_and_late_followers_still_start():
 def test_a_team_has_followers():
     with pytest.raises(ValueError):
         TeamReadiness([], S, 0)
+
+
+def test_the_leader_pauses_when_a_controlling_follower_stops():
+    from wmr_formation_ros.ros.ready import TeamWatch
+    watch = TeamWatch(['follower_1', 'follower_2'])
+    name = 'follower_1/follower_controller'
+    assert watch.observe(name, 'disarmed') is None        # never controlled: no reason
+    assert watch.observe(name, 'running') is None
+    reason = watch.observe(name, 'failsafe', 'failsafe: no pose for 0.6 s')
+    assert reason == 'follower_1 stopped (failsafe: no pose for 0.6 s)'
+    assert watch.observe(name, 'failsafe') is None        # once per stop
+    assert watch.observe('follower_9/follower_controller', 'running') is None   # not ours
+    assert watch.observe('follower_9/follower_controller', 'fault') is None
+    watch.observe(name, 'running')
+    watch.restart()                                        # ~/start: count again
+    assert watch.observe(name, 'fault') is None
+    assert TeamWatch().observe('x/follower_controller', 'running') is None
+    assert TeamWatch()._robot('virtual_leader') is None

@@ -25,6 +25,15 @@ followers still missing; the leader keeps holding (they may still come, or
 ``~/start`` starts it by hand).  The leader's own status is on ``/diagnostics``
 (name ``virtual_leader``, about 1 Hz and on every change: ``holding`` /
 ``running`` / ``paused``, ERROR after the time-out).
+
+Team safety (real time, issue #19): the leader subscribes the team stop latch
+``/team/estop`` (std_msgs/Bool, reliable + transient local): ``true`` pauses it (the
+reference holds still) and ``~/start`` is refused until the latch is released
+(``false``); a release starts nothing.  With ``pause_on_follower_stop`` (default) it
+also pauses when a follower of its team that was controlling reports ``failsafe``,
+``disarmed`` or ``fault`` on ``/diagnostics`` (:class:`~..ros.ready.TeamWatch`), and goes
+on only when ``~/start`` is called: a leader that drives on while one robot stands
+still leads the others into it.
 """
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -33,18 +42,19 @@ from rclpy.clock import Clock, ClockType
 from rclpy.parameter import Parameter
 from rclpy.time import Time
 from rosgraph_msgs.msg import Clock as ClockMsg
+from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from .. import contract
 from ..core.leader import build_leader, LEADERS, Reference
 from ..core.timing import to_ns, to_s
-from ..diagnostics import DIAGNOSTICS_TOPIC, ERROR, OK
+from ..diagnostics import DIAGNOSTICS_TOPIC, ERROR, OK, WARN
 from ..ros import qos
 from ..ros.conversions import reference_to_msg, time_to_ns
 from ..ros.graph_report import QoSReports, status_array
 from ..ros.parameters import BIG, ParameterSet, shipped_specs, Spec
-from ..ros.ready import Readiness, TeamReadiness
+from ..ros.ready import Readiness, TeamReadiness, TeamWatch
 from ..ros.runtime import FormationNode, main_for
 
 NAME = 'virtual_leader'
@@ -123,14 +133,21 @@ def leader_specs():
         'ready_timeout': Spec('s to wait for the team before an error names the followers '
                               'still missing (the leader keeps holding)', ptype=D,
                               default=READY_TIMEOUT, bounds=(0.0, BIG), read_only=True),
+        'pause_on_follower_stop': Spec('real time: pause when a controlling follower of robots '
+                                       '(every follower if robots is unset) fails safe, '
+                                       'disarms or faults; ~/start goes on',
+                                       ptype=Parameter.Type.BOOL, default=True,
+                                       read_only=True),
     })
     return specs
 
 
-def team_specs():
-    """Parameters of the team a waiting leader watches (``robots``, the scenario's ``/**``)."""
-    return {'robots': Spec('names of the followers (namespaces) the leader waits for',
-                           ptype=Parameter.Type.STRING_ARRAY, required=True, read_only=True)}
+def team_specs(required=True):
+    """Parameters of the team a real-time leader watches (``robots``, the scenario's ``/**``)."""
+    spec = Spec('names of the followers (namespaces) the leader waits for and watches',
+                ptype=Parameter.Type.STRING_ARRAY, read_only=True,
+                **({'required': True} if required else {'default': []}))
+    return {'robots': spec}
 
 
 def type_specs(kind):
@@ -173,6 +190,8 @@ class VirtualLeader(FormationNode):
             self.create_service(Trigger, service, callback)
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.team = None              # TeamReadiness while an autostart waits for the team
+        self.watch = None             # TeamWatch: pause when a controlling follower stops
+        self.team_stopped = False     # /team/estop is true
         self.timeout_reported = False
         self.status = (OK, 'running' if self.lockstep else 'paused', '')
         self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
@@ -186,14 +205,20 @@ class VirtualLeader(FormationNode):
                 ClockMsg, contract.CLOCK.name, self._on_clock,
                 **self.qos_reports.subscription_kwargs(contract.requested(contract.CLOCK, True)))
         else:
-            if view['autostart'] and view['wait_for_team']:
-                robots = self.params.declare(team_specs())['robots']
+            waits = view['autostart'] and view['wait_for_team']
+            robots = self.params.declare(team_specs(required=waits))['robots']
+            if waits:
                 self.team = TeamReadiness(robots, to_ns(view['ready_timeout']), self._now())
+                self._set_status(OK, 'holding', f'waiting for {self.team.describe()}')
+            self.watch = TeamWatch(robots) if view['pause_on_follower_stop'] else None
+            if waits or self.watch is not None:
                 self.diag_sub = self.create_subscription(
                     DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_diagnostics,
                     qos.requested(contract.DIAGNOSTICS))
-                self._set_status(OK, 'holding', f'waiting for {self.team.describe()}')
-            elif view['autostart']:
+            self.create_subscription(
+                Bool, contract.TEAM_ESTOP.name, self._on_team_stop,
+                **self.qos_reports.subscription_kwargs(contract.requested(contract.TEAM_ESTOP)))
+            if view['autostart'] and not waits:
                 self._begin()
             self.create_timer(1.0 / view['rate'], self._on_timer)
         self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics, clock=self.steady)
@@ -225,11 +250,34 @@ class VirtualLeader(FormationNode):
 
     # -- team start ---------------------------------------------------------
     def _on_diagnostics(self, msg):
-        if self.team is None:
-            return
         for status in msg.status:
             state = next((kv.value for kv in status.values if kv.key == 'state'), None)
-            self.team.observe(status.name, state)
+            if self.team is not None:
+                self.team.observe(status.name, state)
+            if self.watch is not None:
+                reason = self.watch.observe(status.name, state, status.message)
+                if reason is not None and self.resume_ns is not None:
+                    self._hold(f'{reason}; call ~/start to go on')
+
+    def _on_team_stop(self, msg):
+        stopped = bool(msg.data)
+        if stopped and not self.team_stopped:
+            self.get_logger().warning('team stop (/team/estop): paused')
+        elif not stopped and self.team_stopped:
+            self.get_logger().info('team stop released (/team/estop false): call ~/start')
+        self.team_stopped = stopped
+        if stopped:
+            self.team = None   # no autostart after a stop either
+            self._hold('team stop (/team/estop)', log=False)
+
+    def _hold(self, reason, log=True):
+        """Pause (the reference holds still) with ``reason`` on /diagnostics."""
+        if self.resume_ns is not None:
+            self.offset_ns = self._leader_time(self._now())
+            self.resume_ns = None
+            if log:
+                self.get_logger().warning(f'paused: {reason}')
+        self._set_status(WARN, 'paused', reason)
 
     def _check_team(self, now):
         """Start once every follower is ready; report a time-out once."""
@@ -252,6 +300,8 @@ class VirtualLeader(FormationNode):
     def _begin(self, now=None):
         self.resume_ns = self._now() if now is None else now
         self.team = None
+        if self.watch is not None:
+            self.watch.restart()
         self._set_status(OK, 'running', '')
 
     def _set_status(self, level, state, detail):
@@ -310,6 +360,9 @@ class VirtualLeader(FormationNode):
             return self._service(response, False, 'lockstep: the leader follows /clock')
         if self.resume_ns is not None:
             return self._service(response, True, 'already running')
+        if self.team_stopped:
+            return self._service(response, False, 'the team stop is active (/team/estop): '
+                                 'release it and arm the followers first')
         if self.team is not None:
             self.get_logger().warning(f'started by ~/start before the team was ready: '
                                       f'{self.team.describe()}')

@@ -141,6 +141,12 @@ class Arming:
         self.ramping = False
         self.reapproach = None
 
+    def resume(self, reason):
+        """Resume after a short fail-safe: the voltage ramp again and a re-approach."""
+        self.ramping = self.ramp_ns > 0
+        self.ramp_start_ns = None
+        self.pending = reason
+
     def jumped(self, reason):
         """Record a jump of the reference or the robot: re-approach at the next pose."""
         self.pending = reason

@@ -71,3 +71,51 @@ class TeamReadiness:
     def describe(self):
         """One line: who is missing and in which state."""
         return ', '.join(f'{r} ({self.states[r] or "no diagnostics"})' for r in self.missing)
+
+
+STOPPED_STATES = frozenset({Mode.FAILSAFE.value, Mode.DISARMED.value, Mode.FAULT.value})
+FOLLOWER_SUFFIX = status_name('')   # '/follower_controller'
+
+
+class TeamWatch:
+    """
+    Whether a running leader pauses because a follower of its team stopped (issue #19).
+
+    A follower counts once it was seen controlling (``running``/``saturating``) since
+    the leader (re)started (:meth:`restart`); when it then reports ``failsafe``,
+    ``disarmed`` or ``fault``, :meth:`observe` returns the reason to pause.  A leader
+    that moves on while one robot stands still drives the team into it.
+
+    Parameters
+    ----------
+    robots : sequence of str, optional
+        The team; empty: every follower on ``/diagnostics``.
+
+    """
+
+    def __init__(self, robots=()):
+        self.robots = set(robots)
+        self.controlling = set()
+
+    def restart(self):
+        """Forget who controlled: the leader (re)starts, followers count once they control."""
+        self.controlling.clear()
+
+    def _robot(self, name):
+        if not name.endswith(FOLLOWER_SUFFIX):
+            return None
+        robot = name[:-len(FOLLOWER_SUFFIX)]
+        return robot if not self.robots or robot in self.robots else None
+
+    def observe(self, name, state, message=''):
+        """Record one follower status; return why the leader must pause, else None."""
+        robot = self._robot(name)
+        if robot is None:
+            return None
+        if state in READY_STATES:
+            self.controlling.add(robot)
+            return None
+        if state in STOPPED_STATES and robot in self.controlling:
+            self.controlling.discard(robot)
+            return f'{robot} stopped ({message or state})'
+        return None

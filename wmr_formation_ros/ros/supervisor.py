@@ -49,7 +49,15 @@ write.  The rules (docs/hardware.md, issue #5):
   (:meth:`FollowerSupervisor.reference_publishers`) is a fail-safe until one remains;
 * a fault (:meth:`FollowerSupervisor.fault`: an exception in the node, a non-finite
   command) is latched: zero voltages, mode ``fault`` (ERROR), disarmed, until
-  :meth:`FollowerSupervisor.arm` clears it.
+  :meth:`FollowerSupervisor.arm` clears it;
+* resume policy (issue #19): once control has begun, an armed follower whose fail-safe
+  lasts at most ``resume_window`` resumes by itself with the voltage ramp and the
+  speed-bounded re-approach (after every resume, not only after arming); a longer one
+  disarms it (at the moment it exceeds the window), and so does any leader restart (a
+  new reference time line, a reference jump beyond ``reference_jump``, or the leader's
+  publisher leaving and coming back): it then waits for :meth:`FollowerSupervisor.arm`;
+* team stop (:meth:`FollowerSupervisor.team_stop`, ``/team/estop``): disarms, and
+  :meth:`FollowerSupervisor.arm` is refused until the stop is released.
 """
 
 from dataclasses import dataclass
@@ -125,6 +133,7 @@ class SafetyLimits:
     ramp_ns: int = 0                        # voltage ramp after arming
     reference_jump_m: float = float('inf')  # m, a larger reference jump re-approaches
     reapproach_speed: float = float('inf')  # m/s, largest extra speed of a re-approach
+    resume_window_ns: int = None            # a longer fail-safe disarms; None: never
 
     @classmethod
     def from_view(cls, view):
@@ -134,7 +143,8 @@ class SafetyLimits:
                    to_ns(view['max_future_stamp']), to_ns(view['control_period']),
                    to_ns(view.get('arm_ramp_time', 0.0)),
                    float(view.get('reference_jump', inf)),
-                   float(view.get('reapproach_speed', inf)))
+                   float(view.get('reapproach_speed', inf)),
+                   to_ns(view['resume_window']) if 'resume_window' in view else None)
 
 
 @dataclass(frozen=True)
@@ -209,6 +219,10 @@ class FollowerSupervisor:
         self.ready = False            # newest pose and reference passed every check
         self.faulted = None           # latched fault (reason), cleared by arm()
         self.publisher_error = None   # more than one publisher on /leader/reference
+        self.failsafe_since = None    # node time the current fail-safe began
+        self.disarm_reason = None     # why the follower was disarmed (reported until armed)
+        self.team_stopped = False     # /team/estop is true: arming is refused
+        self.leader_seen = self.leader_gone = False   # reference publisher seen / left
         if not armed:
             self.mode, self.message = Mode.WAITING, 'waiting: no pose yet (disarmed)'
 
@@ -227,17 +241,31 @@ class FollowerSupervisor:
         self.mode_changed |= mode is not self.mode
         self.mode, self.message = mode, message
 
-    def _enter_failsafe(self, reason, steady_ns):
+    def _enter_failsafe(self, reason, steady_ns, now_ns):
+        if self.failsafe is None or self.failsafe_since is None:
+            self.failsafe_since = now_ns
         self.failsafe = reason
         self.ready = False
+        self._check_resume_window(now_ns)
         if self.pose_log.reject(steady_ns):
             self.logs.append(('warning', f'fail-safe: {reason}; publishing zero voltages'))
         if self.faulted is None:   # a latched fault stays the reported mode
             self._set_mode(Mode.FAILSAFE, f'failsafe: {reason}')
 
+    def _check_resume_window(self, now_ns):
+        """Disarm an armed, started follower whose fail-safe outlasted ``resume_window``."""
+        window = self.limits.resume_window_ns
+        if window is None or not self.started or not self.arming.armed \
+                or self.failsafe is None or self.failsafe_since is None:
+            return
+        lasted = now_ns - self.failsafe_since
+        if lasted > window:
+            self.disarm(f'fail-safe ({self.failsafe}) lasted {to_s(lasted):.2f} s, longer '
+                        f'than resume_window ({to_s(window):g} s)')
+
     def _zero(self, stamp_ns, reason, now_ns, steady_ns):
         """Answer the pose at ``stamp_ns`` with zero voltages."""
-        self._enter_failsafe(reason, steady_ns)
+        self._enter_failsafe(reason, steady_ns, now_ns)
         self.last_zero_or_control = now_ns
         return Decision(Action.ZERO, stamp_ns, reason=reason)
 
@@ -324,7 +352,7 @@ class FollowerSupervisor:
         """
         newest = self.references.newest_stamp
         timeout = self.limits.reference_timeout_ns
-        jump = None
+        jump, restarted = None, True
         if newest is not None and stamp_ns <= newest:
             if now_ns - self.last_ref_rx <= timeout:
                 return self.references.add(stamp_ns, ref)   # the reason it is ignored
@@ -332,14 +360,20 @@ class FollowerSupervisor:
                     f'from the previous one after {to_s(now_ns - self.last_ref_rx):.3f} s '
                     'without a reference)')
         elif newest is not None and stamp_ns - newest > timeout:
-            jump = f'leader reference stamp gap of {to_s(stamp_ns - newest):.3f} s'
+            # a gap: the leader (or the network) paused; the reference time-out failed
+            # safe meanwhile and the resume window decides
+            jump, restarted = f'leader reference stamp gap of {to_s(stamp_ns - newest):.3f} s', \
+                False
         elif newest is not None:
             moved = float(np.hypot(*(ref.z - self.references.at(stamp_ns).z)))
             if moved > self.limits.reference_jump_m:
                 jump = f'leader reference jumped {moved:.3f} m'
         if jump is not None:
             self.references = ReferenceBuffer()
-            if self.started:   # before the first control there is nothing to jump from
+            if self.started and restarted and self.arming.armed:
+                # a restarted (or reset) leader: nobody asked the team to drive again
+                self.disarm(f'leader restarted ({jump})')
+            elif self.started:   # before the first control there is nothing to jump from
                 self.arming.jumped(jump)
                 self.logs.append(('warning', f'{jump}: re-approaching smoothly'))
         return self.references.add(stamp_ns, ref)
@@ -349,19 +383,22 @@ class FollowerSupervisor:
         if self.publisher_error is not None:
             return self._zero(stamp_ns, self.publisher_error, now_ns, steady_ns)
         self.ready = True
+        self._check_resume_window(now_ns)
         if self.faulted is None and self.arming.armed:
             return self._control(stamp_ns, pose, now_ns)
         # disarmed or faulted: zero voltages, the time line advances, the observer
         # restarts when control begins again
         if self.failsafe is not None and self.faulted is None:
             self.logs.append(('info', f'inputs valid again after fail-safe ({self.failsafe})'))
-        self.failsafe = None
+        self.failsafe = self.failsafe_since = None
         self.pose_log.accept()
         self.prev_stamp = stamp_ns
         self.last_accept_rx = self.last_zero_or_control = now_ns
         self.needs_restart = True
         if self.faulted is None:
-            self._set_mode(Mode.DISARMED, 'disarmed: ready, call ~/arm')
+            why = f' ({self.disarm_reason})' if self.disarm_reason else ''
+            ask = 'team stop active' if self.team_stopped else 'call ~/arm'
+            self._set_mode(Mode.DISARMED, f'disarmed{why}: ready, {ask}')
         return Decision(Action.ZERO, stamp_ns, reason='disarmed' if self.faulted is None
                         else self.faulted)
 
@@ -375,7 +412,9 @@ class FollowerSupervisor:
         # first pose: the observer starts as configured; after a gap it restarts on the
         # measurement (no peaking, no huge time step)
         dt = step_seconds(stamp_ns, prev) if self.started and not restart else 0.0
-        if restart and self.arming.pending is None:
+        if self.failsafe is not None:   # a short fail-safe: ramp and re-approach again
+            self.arming.resume(f'resume after fail-safe ({self.failsafe})')
+        elif restart and self.arming.pending is None:
             self.arming.jumped('restart after a gap')
         ref, started = self.arming.reference(ref, stamp_ns, pose, float(q[0]), float(q[1]),
                                              self.limits.reapproach_speed,
@@ -390,7 +429,7 @@ class FollowerSupervisor:
         self.prev_stamp = stamp_ns
         self.last_accept_rx = self.last_zero_or_control = now_ns
         self.pose_log.accept()
-        self.failsafe = None
+        self.failsafe = self.failsafe_since = None
         self.needs_restart = False
         return Decision(Action.CONTROL, stamp_ns, pose, ref, dt, restart, float(q[0]),
                         float(q[1]), rates, authority=self.arming.authority(stamp_ns))
@@ -400,7 +439,7 @@ class FollowerSupervisor:
         if self.faulted is not None:
             return
         if self.arming.ramping:
-            self._set_mode(Mode.RUNNING, 'running: voltage ramp after arming')
+            self._set_mode(Mode.RUNNING, 'running: voltage ramp')
         elif np.any(np.abs(u_commanded) >= limit):
             self._set_mode(Mode.SATURATING, 'saturating: a wheel voltage is at the limit')
         else:
@@ -416,10 +455,14 @@ class FollowerSupervisor:
         """Arm (``~/arm``): refused with the reason unless ready; clears a fault."""
         if self.armed:
             return ArmAnswer(True, 'already armed')
+        if self.team_stopped:
+            return ArmAnswer(False, 'not ready to arm: the team stop is active (/team/estop); '
+                             'release it first (wmr-formation arm, or /team/release)')
         if not self.ready:
             why = self.failsafe or self.publisher_error or self.message
             return ArmAnswer(False, f'not ready to arm: {why}')
         cleared, self.faulted = self.faulted, None
+        self.disarm_reason = None
         self.arming.ramp_ns = self.limits.ramp_ns
         self.arming.arm()
         self.needs_restart = True
@@ -434,11 +477,30 @@ class FollowerSupervisor:
         was = self.arming.armed
         self.arming.disarm()
         self.needs_restart = True
+        if was:
+            self.disarm_reason = reason
+            self.logs.append(('warning', f'disarmed: {reason}; zero voltages until ~/arm'))
         if self.faulted is None:
             self._set_mode(Mode.DISARMED, f'disarmed: {reason}')
-        if was:
-            self.logs.append(('warning', f'disarmed: {reason}'))
         return ArmAnswer(True, 'disarmed' if was else 'already disarmed')
+
+    def team_stop(self, stopped):
+        """
+        Take the team stop latch (``/team/estop``): true disarms; false releases it.
+
+        Returns whether the follower was armed (zero voltages are due at once).  A
+        release arms nobody: each follower waits for :meth:`arm`.
+        """
+        stopped = bool(stopped)
+        was_armed = self.armed
+        if stopped and not self.team_stopped:
+            self.logs.append(('warning', 'team stop (/team/estop)'))
+        elif not stopped and self.team_stopped:
+            self.logs.append(('info', 'team stop released (/team/estop false): call ~/arm'))
+        self.team_stopped = stopped
+        if stopped:
+            self.disarm('team stop (/team/estop)')
+        return was_armed
 
     def fault(self, reason):
         """Latch a fault: zero voltages, mode ``fault`` (ERROR), disarmed."""
@@ -449,8 +511,22 @@ class FollowerSupervisor:
                           '(call ~/arm to clear)'))
         self._set_mode(Mode.FAULT, f'fault: {reason}')
 
-    def reference_publishers(self, count, steady_ns):
-        """Report the number of publishers matched on ``/leader/reference``."""
+    def reference_publishers(self, count, steady_ns, now_ns=None):
+        """
+        Report the number of publishers matched on ``/leader/reference``.
+
+        A leader that left (0 publishers) and came back is a restarted leader: an
+        armed, started follower disarms (``now_ns``: node time, for the fail-safe).
+        """
+        if count == 0 and self.leader_seen:
+            self.leader_gone = True
+        elif count >= 1:
+            self.leader_seen = True
+            if self.leader_gone:
+                self.leader_gone = False
+                if self.started and self.arming.armed:
+                    self.disarm('leader restarted (its reference publisher left and came '
+                                'back)')
         if count > 1:
             error = f'{count} publishers on /leader/reference (one leader expected)'
             if error != self.publisher_error:
@@ -459,6 +535,8 @@ class FollowerSupervisor:
                 self.logs.append(('error', f'{error}: failing safe until one remains'))
                 if self.faulted is None:
                     self._set_mode(Mode.FAILSAFE, f'failsafe: {error}')
+                    if self.failsafe is None:
+                        self.failsafe_since = now_ns
                     self.failsafe = error
             return
         if self.publisher_error is not None:
@@ -477,7 +555,9 @@ class FollowerSupervisor:
                                    'reference')
         if reason is not None:
             self.needs_restart = True
-            self._enter_failsafe(reason, steady_ns)
+            self._enter_failsafe(reason, steady_ns, now_ns)
+        else:
+            self._check_resume_window(now_ns)
         if now_ns - self.last_accept_rx > lim.pose_timeout_ns:
             # no pose accepted for a while: accept a new time line (restarted source),
             # but not the last stamp again (a frozen source that repeats itself)

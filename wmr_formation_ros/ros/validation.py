@@ -27,6 +27,7 @@ TRANSITION_TIME = 3.0          # s, duration of a runtime formation change
 ARM_RAMP_TIME = 2.0            # s, voltage ramp from 0 to voltage_limit after ~/arm
 REFERENCE_JUMP = 0.05          # m, a larger reference jump starts a re-approach
 REAPPROACH_SPEED = 0.5         # m/s, largest extra speed a re-approach asks for
+RESUME_WINDOW = 1.0            # s, a longer fail-safe disarms (issue #19)
 
 # Upper bounds of the safety parameters (descriptor ranges and the checks below):
 # a watchdog of hours is no watchdog, and 1e300 s overflows the nanosecond clock.
@@ -37,6 +38,7 @@ UPPER = {
     'arm_ramp_time': 30.0,            # s
     'reference_jump': 10.0,           # m
     'reapproach_speed': 5.0,          # m/s
+    'resume_window': 10.0,            # s
     'formation.transition_time': 60.0,  # s
     'voltage_limit': 48.0,            # V
     'hardware_voltage_limit': 48.0,   # V
@@ -45,7 +47,12 @@ UPPER = {
 # only be lowered while armed.
 LOCKED_WHILE_ARMED = ('pose_timeout', 'reference_timeout', 'max_future_stamp',
                       'quaternion_tolerance', 'arm_ramp_time', 'reference_jump',
-                      'reapproach_speed')
+                      'reapproach_speed', 'resume_window')
+# Parameters of the control law itself: refused while armed unless the follower was started
+# with allow_live_gain_changes (issue #19; a gain change moves the closed loop's equilibrium
+# and the proof of Theorem 1 assumes constant gains)
+GAIN_PREFIXES = ('robot.', 'observer.', 'rbf.', 'proposed.', 'comparison.')
+GAIN_NAMES = ('controller',)
 COMMAND_TIMEOUT = 0.2          # s, plant simulator: brake after this long without commands
 POSITION_LIMIT = 1.0e6         # m, a finite but absurd position is not a measurement
 
@@ -253,16 +260,33 @@ def clamp_voltages(u, limit):
     return np.minimum(np.maximum(u, -limit), limit)
 
 
-def armed_change_error(current, changes):
+def _same(a, b):
+    """Whether two parameter values are equal (scalars, strings or arrays)."""
+    if np.shape(a) != np.shape(b):
+        return False
+    return bool(np.all(np.asarray(a) == np.asarray(b)))
+
+
+def is_gain(name):
+    """Whether parameter ``name`` belongs to the control law (``controller`` and gains)."""
+    return name in GAIN_NAMES or name.startswith(GAIN_PREFIXES)
+
+
+def armed_change_error(current, changes, allow_gains=False):
     """
     Reason why ``changes`` (name -> new value) are refused while armed, else None.
 
     ``current`` is the view in force.  The time-outs, tolerances and arming limits
     of :data:`LOCKED_WHILE_ARMED` are fixed while armed; ``voltage_limit`` may only
-    be lowered.
+    be lowered; ``controller`` and the gains and model (:func:`is_gain`) only change
+    while armed when ``allow_gains`` (``allow_live_gain_changes``).  The formation
+    vector may change (its transition is smooth and checked).
     """
     for name, value in changes.items():
-        if name in LOCKED_WHILE_ARMED and value != current.get(name):
+        if is_gain(name) and not allow_gains and not _same(value, current.get(name)):
+            return (f'parameter {name!r} cannot change while armed (call ~/disarm first, '
+                    'or start the follower with allow_live_gain_changes:=true)')
+        if name in LOCKED_WHILE_ARMED and not _same(value, current.get(name)):
             return (f'parameter {name!r} cannot change while armed '
                     '(call ~/disarm first)')
         if name == 'voltage_limit' and float(value) > float(current[name]):
