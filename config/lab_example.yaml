@@ -71,3 +71,17 @@
       robot_2: [0.05, -0.85, 0.95]
       robot_3: [-1.10, -0.60, 0.6]
       robot_4: [-0.60, -1.10, 0.95]
+/team_guard:                    # the team stop authority (docs/hardware.md, "The team guard")
+  ros__parameters:
+    guard:
+      arena_margin: 0.1         # m beyond arena.x/arena.y (negative: a keep-out band inside)
+      min_distance: 0.25        # m: the simulated run passes 0.30 m (robot_2/robot_4 at 4.8 s);
+      #                           bodies of this size touch at 0.38 m: widen the formation
+      #                           before real robots drive it, then raise this to 0.45
+      max_speed: 1.5            # m/s (top speed 1.3; the simulated run peaks at 0.94)
+      jump_tolerance: 0.1       # m on top of max_speed * dt (a swapped body jumps >= 0.3 m)
+      max_z: 0.3                # m: |z| of the rigid body origin (set for your markers)
+      max_tilt: 0.35            # rad (20 deg) of the up axis from the vertical
+      pose_timeout: 1.0         # s without a pose (the followers fail safe after 0.5 s)
+      command_timeout: 0.5      # s without wheel_voltages from a follower that had published
+    heartbeat_timeout: 0.0      # s, 0 = off; e.g. 1.0 with an operator heartbeat running

@@ -55,3 +55,16 @@
       tiny_1: [0.10, -0.50, 1.4]     # m, m, rad: 0.2 m from the slots
       tiny_2: [0.80, -0.55, 1.4]
       tiny_3: [0.45, -1.00, 1.4]
+/team_guard:                    # the team stop authority (docs/hardware.md, "The team guard")
+  ros__parameters:
+    guard:
+      arena_margin: 0.1         # m beyond arena.x/arena.y: the simulated run reaches y = 1.30 m
+      min_distance: 0.25        # m: the simulated run passes 0.30 m (tiny_1/tiny_3 at 6.6 s);
+      #                           0.35 m discs touch at 0.35 m: widen the formation first
+      max_speed: 1.0            # m/s (top speed 0.7; the simulated run peaks at 0.58)
+      jump_tolerance: 0.1       # m on top of max_speed * dt
+      max_z: 0.3                # m: |z| of the rigid body origin (set for your markers)
+      max_tilt: 0.35            # rad (20 deg) of the up axis from the vertical
+      pose_timeout: 1.0         # s without a pose (the followers fail safe after 0.5 s)
+      command_timeout: 0.5      # s without wheel_voltages from a follower that had published
+    heartbeat_timeout: 0.0      # s, 0 = off

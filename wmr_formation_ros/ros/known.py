@@ -36,11 +36,13 @@ def known_parameters():
     from ..nodes.follower_controller import follower_specs
     from ..nodes.formation_visualizer import visualizer_specs
     from ..nodes.plant_simulator import simulator_specs
+    from ..nodes.team_guard import team_guard_specs
     from ..nodes.virtual_leader import LEADER_KEYS, leader_specs
     from .parameters import _infer_type, shipped_defaults
     known = dict(TOOL_KEYS)
     known.update(BUILTIN_KEYS)
-    for specs in (follower_specs(), leader_specs(), simulator_specs(), visualizer_specs()):
+    for specs in (follower_specs(), leader_specs(), simulator_specs(), visualizer_specs(),
+                  team_guard_specs()):
         for name, spec in specs.items():
             default = spec.default if spec.default is not None else shipped_defaults().get(name)
             known[name] = spec.ptype if spec.ptype is not None else (
