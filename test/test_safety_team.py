@@ -116,10 +116,14 @@ def run(tmp_path_factory):
         # start-up (~1.5 s of CPU) starved follower_2's commands once (0.37 m in phase D)
         return start_node('follower_controller', ['-r', f'__ns:=/{robot}',
                                                   '-r', 'pose:=pose_relayed', *files,
-                                                  '-p', 'reapproach_speed:=5.0'],
+                                                  '-p', 'reapproach_speed:=5.0',
+                                                  # B and C test resuming (issue #5); the
+                                                  # resume window of issue #19 is wider here
+                                                  '-p', 'resume_window:=5.0'],
                           env, tmp, tag=tag or robot, nice=10 if tag else 0)
     followers = {r: follower(r) for r in ROBOTS}
-    leader = start_node('virtual_leader', [*files, '-p', 'autostart:=false'], env, tmp)
+    leader = start_node('virtual_leader', [*files, '-p', 'autostart:=false',
+                                           '-p', 'pause_on_follower_stop:=false'], env, tmp)
     sim = start_node('plant_simulator', [*files, '-p', f'record_path:={record}',
                                          '-p', 'duration:=0.0'], env, tmp)
     data = {'volts': {r: [] for r in ROBOTS}, 'states': {r: [] for r in ROBOTS}, 'wall': {},

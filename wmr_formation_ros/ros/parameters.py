@@ -195,14 +195,19 @@ class ParameterSet:
                 else shipped_defaults().get(name)
             ptype = spec.ptype if spec.ptype is not None else _infer_type(default)
             desc = descriptor(name, spec, ptype)
-            if spec.required or default is None:
+            # an empty array default cannot carry its type: declared by type, [] if unset
+            empty = isinstance(default, (list, tuple)) and not default
+            if spec.required or default is None or empty:
                 self.node.declare_parameter(name, ptype, desc)
             else:
                 self.node.declare_parameter(name, default, desc)
             try:
                 value = self.node.get_parameter(name).value
             except ParameterUninitializedException:
-                raise KeyError(f'missing parameter {name!r} ({spec.description})') from None
+                if not empty or spec.required:
+                    raise KeyError(f'missing parameter {name!r} ({spec.description})') \
+                        from None
+                value = []
             self.view[name] = _plain(value)
         return self.view
 

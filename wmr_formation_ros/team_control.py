@@ -1,0 +1,325 @@
+"""
+``wmr-formation arm | stop | start | status | heartbeat``: talk to a running team (issue #19).
+
+The venv has no ``ros2`` CLI, so these subcommands are the operator's hands on a
+team that runs on the network (``ROS_DOMAIN_ID`` of the environment or
+``--domain-id``; docs/hardware.md, "Operating a team"):
+
+* ``stop`` -- the team stop: ``/team/stop`` of the ``team_guard`` (it latches
+  ``/team/estop`` true); then, whether or not a guard answered, ``/team/estop`` true
+  from this process and every follower's ``~/disarm`` and the leader's ``~/pause``
+  (belt and braces: a stop must not depend on one node).  Exit status 1 if a
+  follower did not confirm.
+* ``arm`` -- release the stop (``/team/release``; without a guard ``/team/estop``
+  false from this process), then arm every follower (each refuses until its inputs
+  are good, :func:`~.ros.team_arming.arm_team`).  Nothing moves until ``start``.
+* ``start`` -- ``/virtual_leader/start`` (refused while the stop is latched).
+* ``status`` -- listen to ``/diagnostics`` and print one line per follower (state,
+  armed, team stop, message), the leader and the guard.
+* ``heartbeat`` -- publish ``/team/heartbeat`` at ``--rate`` Hz until Ctrl-C: with
+  the guard's ``heartbeat_timeout`` set, ending it (or losing this computer) stops
+  the team (a dead man's switch).
+
+The followers are found on the graph (their ``~/arm`` services) unless ``--robots``
+names them.  The ROS-free parts (:func:`followers_of`, :func:`status_lines`) are
+unit-tested; the subcommands are tested over DDS (test/test_ros_team_stop.py).
+"""
+
+import os
+import re
+import signal
+import sys
+import time
+
+from . import contract
+
+ARM_SERVICE = re.compile(r'^/(?P<robot>[^/]+(?:/[^/]+)*)/follower_controller/arm$')
+LEADER = '/virtual_leader'
+DISCOVERY_S = 2.0   # s to wait for the team's nodes to be discovered
+
+
+def followers_of(service_names):
+    """Robot names of every ``/<robot>/follower_controller/arm`` service, sorted."""
+    robots = {m.group('robot') for m in map(ARM_SERVICE.match, service_names) if m}
+    return sorted(robots)
+
+
+def status_lines(statuses):
+    """
+    Lines of ``wmr-formation status`` from the newest status of each node.
+
+    ``statuses`` maps a ``DiagnosticStatus`` name to ``(level, message, values)``
+    (``values`` a dict).  Followers first (name ``<robot>/follower_controller``),
+    then the leader and the guard; other statuses are left out.
+    """
+    lines = []
+    suffix = '/follower_controller'
+    for name in sorted(n for n in statuses if n.endswith(suffix)):
+        _level, message, values = statuses[name]
+        lines.append(f"{name[:-len(suffix)]:<16} {values.get('state', '?'):<10} "
+                     f"armed={values.get('armed', '?'):<5} "
+                     f"team_stop={values.get('team_stop', '?'):<5} {message}")
+    for name in ('virtual_leader', 'team_guard'):
+        if name in statuses:
+            _level, message, values = statuses[name]
+            lines.append(f"{name:<16} {values.get('state', '?'):<10} {message}")
+    return lines
+
+
+class TeamClient:
+    """One rclpy node on the team's domain, with the calls the subcommands make."""
+
+    def __init__(self, domain_id=None):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.signals import SignalHandlerOptions
+        self.rclpy = rclpy
+        self.context = rclpy.Context()
+        domain = int(os.environ.get('ROS_DOMAIN_ID') or 0) if domain_id is None \
+            else int(domain_id)
+        rclpy.init(context=self.context, domain_id=domain,
+                   signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node(f'wmr_formation_operator_{os.getpid()}',
+                                      context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.estop_pub = None
+
+    def spin(self, seconds):
+        """Process callbacks for about ``seconds``."""
+        end = time.monotonic() + seconds
+        while True:
+            left = end - time.monotonic()
+            if left <= 0:
+                return
+            self.executor.spin_once(timeout_sec=min(left, 0.05))
+
+    def robots(self, named=None, wait=DISCOVERY_S):
+        """``named`` (comma-separated) or every follower found within ``wait`` s."""
+        if named:
+            return [r.strip().strip('/') for r in named.split(',') if r.strip()]
+        found, end = [], time.monotonic() + wait
+        while time.monotonic() < end:
+            self.spin(0.2)
+            now = followers_of(n for n, _t in self.node.get_service_names_and_types())
+            if now and now == found:   # stable for one round: discovery settled
+                break
+            found = now
+        return found
+
+    def has_service(self, name, wait=DISCOVERY_S):
+        """Whether ``name`` has a server within ``wait`` s."""
+        from std_srvs.srv import Trigger
+        client = self.node.create_client(Trigger, name)
+        try:
+            end = time.monotonic() + wait
+            while not client.service_is_ready():
+                if time.monotonic() > end:
+                    return False
+                self.spin(0.05)
+            return True
+        finally:
+            self.node.destroy_client(client)
+
+    def trigger(self, name, timeout=5.0):
+        """Call a ``std_srvs/Trigger``; return ``(success, message)`` (never raises)."""
+        from .ros.team_arming import call_trigger
+        try:
+            return True, call_trigger(self.node, name, self.spin, timeout)
+        except RuntimeError as exc:
+            return False, str(exc)
+
+    def publish_estop(self, stopped, wait=1.0):
+        """Publish ``/team/estop`` (latched while this process lives); wait for acks."""
+        from rclpy.duration import Duration
+        from std_msgs.msg import Bool
+        from .ros import qos
+        if self.estop_pub is None:
+            self.estop_pub = self.node.create_publisher(Bool, contract.TEAM_ESTOP.name,
+                                                        qos.of(contract.TEAM_ESTOP))
+        end = time.monotonic() + wait
+        while self.estop_pub.get_subscription_count() == 0 and time.monotonic() < end:
+            self.spin(0.05)
+        self.estop_pub.publish(Bool(data=bool(stopped)))
+        self.estop_pub.wait_for_all_acked(Duration(seconds=wait))
+        return self.estop_pub.get_subscription_count()
+
+    def statuses(self, seconds):
+        """Newest ``(level, message, values)`` of every ``/diagnostics`` status name."""
+        from diagnostic_msgs.msg import DiagnosticArray
+        from .ros import qos
+        newest = {}
+
+        def take(msg):
+            for status in msg.status:
+                newest[status.name] = (status.level[0] if isinstance(status.level, bytes)
+                                       else int(status.level), status.message,
+                                       {kv.key: kv.value for kv in status.values})
+        sub = self.node.create_subscription(DiagnosticArray, contract.DIAGNOSTICS.name, take,
+                                            qos.requested(contract.DIAGNOSTICS))
+        self.spin(seconds)
+        self.node.destroy_subscription(sub)
+        return newest
+
+    def close(self):
+        """Destroy the node and shut the context down."""
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.rclpy.try_shutdown(context=self.context)
+
+
+def _client(args):
+    return TeamClient(args.domain_id)
+
+
+def cmd_stop(args):
+    """Stop the team: guard stop, the latch, every follower disarmed, the leader paused."""
+    team = _client(args)
+    failed = []
+    try:
+        if team.has_service(contract.TEAM_STOP_SERVICE, wait=args.wait):
+            ok, message = team.trigger(contract.TEAM_STOP_SERVICE)
+            print(f'{contract.TEAM_STOP_SERVICE}: {message}')
+        else:
+            print(f'{contract.TEAM_STOP_SERVICE}: no team_guard answers; stopping directly')
+        matched = team.publish_estop(True)
+        print(f'{contract.TEAM_ESTOP.name}: true ({matched} subscribers acknowledged)')
+        for robot in team.robots(args.robots, wait=args.wait):
+            ok, message = team.trigger(f'/{robot}/follower_controller/disarm')
+            print(f'{robot}: {message}')
+            if not ok:
+                failed.append(robot)
+        if team.has_service(f'{LEADER}/pause', wait=0.5):
+            print(f'virtual_leader: {team.trigger(f"{LEADER}/pause")[1]}')
+    finally:
+        team.close()
+    if failed:
+        print(f'not confirmed: {", ".join(failed)}', file=sys.stderr)
+        return 1
+    return 0
+
+
+def cmd_arm(args):
+    """Release the team stop and arm every follower (nothing moves until ``start``)."""
+    from .ros.team_arming import arm_team
+    team = _client(args)
+    try:
+        if team.has_service(contract.TEAM_RELEASE_SERVICE, wait=args.wait):
+            ok, message = team.trigger(contract.TEAM_RELEASE_SERVICE)
+            print(f'{contract.TEAM_RELEASE_SERVICE}: {message}')
+            if not ok:
+                return 1
+        else:
+            team.publish_estop(False)
+            print(f'{contract.TEAM_ESTOP.name}: false (no team_guard answers)')
+        robots = team.robots(args.robots, wait=args.wait)
+        if not robots:
+            print('no follower found (is the team running on this ROS_DOMAIN_ID?)',
+                  file=sys.stderr)
+            return 1
+        try:
+            answers = arm_team(team.node, robots, team.spin, args.timeout)
+        except RuntimeError as exc:
+            print(str(exc), file=sys.stderr)
+            return 1
+        for robot in robots:
+            print(f'{robot}: {answers[robot]}')
+        print('armed; the leader moves on `wmr-formation start`')
+        return 0
+    finally:
+        team.close()
+
+
+def cmd_start(args):
+    """Start (or resume) the virtual leader."""
+    team = _client(args)
+    try:
+        ok, message = team.trigger(f'{LEADER}/start', timeout=args.wait + 5.0)
+        print(f'virtual_leader: {message}')
+        return 0 if ok else 1
+    finally:
+        team.close()
+
+
+def cmd_status(args):
+    """Print each follower's mode, the leader's and the guard's state."""
+    team = _client(args)
+    try:
+        lines = status_lines(team.statuses(args.seconds))
+    finally:
+        team.close()
+    if not lines:
+        print(f'no follower, leader or guard reported on /diagnostics within {args.seconds:g} s',
+              file=sys.stderr)
+        return 1
+    print('\n'.join(lines))
+    return 0
+
+
+def cmd_heartbeat(args):
+    """Publish the operator heartbeat until Ctrl-C (or SIGTERM)."""
+    from std_msgs.msg import Empty
+    from .ros import qos
+    team = _client(args)
+    stop = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.append(True))
+    try:
+        pub = team.node.create_publisher(Empty, contract.TEAM_HEARTBEAT.name,
+                                         qos.of(contract.TEAM_HEARTBEAT))
+        print(f'{contract.TEAM_HEARTBEAT.name} at {args.rate:g} Hz; Ctrl-C ends it '
+              '(the team stops if the guard watches the heartbeat)', flush=True)
+        period = 1.0 / args.rate
+        while not stop:
+            pub.publish(Empty())
+            team.spin(period)
+    finally:
+        team.close()
+    return 0
+
+
+def positive_float(text):
+    """Parse a finite number > 0 (argparse type)."""
+    import argparse
+    import math
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'not a number: {text!r}') from None
+    if not (math.isfinite(value) and value > 0.0):
+        raise argparse.ArgumentTypeError(f'must be a positive number, not {text}')
+    return value
+
+
+def register(sub):
+    """Add the operator subcommands to the ``wmr-formation`` parser."""
+
+    def common(p):
+        p.add_argument('--domain-id', type=int,
+                       help='ROS_DOMAIN_ID of the team (default: $ROS_DOMAIN_ID, else 0)')
+        p.add_argument('--wait', type=positive_float, default=DISCOVERY_S,
+                       help='s to wait for the team to be discovered')
+
+    p = sub.add_parser('stop', help='stop the running team: disarm every follower, pause the '
+                       'leader, latch /team/estop')
+    common(p)
+    p.add_argument('--robots', help='comma-separated followers (default: every one found)')
+    p.set_defaults(func=cmd_stop)
+    p = sub.add_parser('arm', help='release the team stop and arm every follower')
+    common(p)
+    p.add_argument('--robots', help='comma-separated followers (default: every one found)')
+    p.add_argument('--timeout', type=positive_float, default=20.0,
+                   help='s until every follower must have accepted ~/arm')
+    p.set_defaults(func=cmd_arm)
+    p = sub.add_parser('start', help="start (or resume) the running team's leader")
+    common(p)
+    p.set_defaults(func=cmd_start)
+    p = sub.add_parser('status', help="print each follower's mode, the leader and the guard")
+    common(p)
+    p.add_argument('--seconds', type=positive_float, default=2.0,
+                   help='s to listen to /diagnostics')
+    p.set_defaults(func=cmd_status)
+    p = sub.add_parser('heartbeat', help='publish /team/heartbeat until Ctrl-C')
+    common(p)
+    p.add_argument('--rate', type=positive_float, default=5.0, help='Hz')
+    p.set_defaults(func=cmd_heartbeat)
