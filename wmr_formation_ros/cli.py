@@ -1,5 +1,5 @@
 """
-Command line: ``wmr-formation simulate | reproduce | bench | run | plot | metrics``.
+Command line of wmr_formation_ros: offline tools, the ROS 2 team and its operator.
 
 ``simulate`` runs one scenario with one controller and writes ``metrics.json``,
 ``series.npz`` and the Fig. 5-style figure; ``reproduce`` runs the three scenarios
@@ -493,6 +493,8 @@ def build_parser():
     from . import robustness, tuning   # their heavy imports happen only when they run
     tuning.register(sub)
     robustness.register(sub)
+    from . import team_control   # arm, stop, start, status, heartbeat (rclpy only when run)
+    team_control.register(sub)
     return parser
 
 
