@@ -42,6 +42,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
@@ -53,9 +54,11 @@ from ..diagnostics import (failsafe_state, pack_state, status_name, unpack_state
                            write_state_record)
 from ..ros import qos
 from ..ros import validation as check
+from ..ros.command_guard import check_joint_names, WHEEL_JOINTS
 from ..ros.controller_state import reinitialize, transfer_state
 from ..ros.conversions import (diagnostic_msg, msg_to_pose, msg_to_reference, pose_message,
-                               POSE_TYPES, time_to_ns, voltages_to_msg)
+                               POSE_TYPES, time_to_ns, voltages_to_joint_state,
+                               voltages_to_msg)
 from ..ros.graph_report import QoSReports
 from ..ros.parameters import BIG, ParameterSet, shipped_specs, Spec
 from ..ros.pose_age import PoseAges
@@ -126,6 +129,10 @@ def follower_specs():
             'produced, at exit (simulation runs: the bringup reads it instead of '
             'subscribing to controller_state every step); empty = none',
             ptype=S, default='', read_only=True),
+        'joint_names': Spec('names of wheel_voltages_stamped (right wheel joint first): what '
+                            "the robot's command_guard expects",
+                            ptype=Parameter.Type.STRING_ARRAY, default=list(WHEEL_JOINTS),
+                            read_only=True),
     })
     specs['voltage_limit'] = replace(specs['voltage_limit'], bounds=_upto('voltage_limit'))
     return specs
@@ -181,6 +188,11 @@ class FollowerController(FormationNode):
         self.state_rows = []   # every controller_state row, when state_record_dir is set
         self.pub = self.create_publisher(Float64MultiArray, contract.WHEEL_VOLTAGES.name,
                                          qos.VOLTAGES)
+        check_joint_names(view['joint_names'])
+        self.joint_names = list(view['joint_names'])
+        self.stamped_pub = self.create_publisher(   # the same voltages, stamped (issue #19)
+            JointState, contract.WHEEL_VOLTAGES_STAMPED.name,
+            qos.of(contract.WHEEL_VOLTAGES_STAMPED))
         self.state_pub = self.create_publisher(Float64MultiArray, contract.CONTROLLER_STATE.name,
                                                qos.CONTROLLER_STATE)
         self.diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS.name,
@@ -355,7 +367,7 @@ class FollowerController(FormationNode):
         if decision.action is Action.CONTROL:
             self._control(decision)
         elif decision.action is Action.ZERO:
-            self.publish_zero()
+            self.publish_zero(decision.stamp_ns)
             self._publish_state(failsafe_state(to_s(decision.stamp_ns)))
         self._flush()
 
@@ -382,22 +394,29 @@ class FollowerController(FormationNode):
         ref = d.reference
         out = c.step(pose, ref.z, ref.z_dot, ref.z_ddot, d.dt)
         if not np.all(np.isfinite(out.u_commanded[0])):
-            self.publish_zero()
+            self.publish_zero(d.stamp_ns)
             self._publish_state(failsafe_state(to_s(d.stamp_ns)))
             self.sup.fault(f'non-finite command {np.asarray(out.u_commanded[0]).tolist()}')
             return
         # defence in depth, and the voltage ramp after arming
         u = check.clamp_voltages(out.u[0], c.voltage_limit * d.authority)
-        self.pub.publish(voltages_to_msg(u))
+        self._publish_voltages(u, d.stamp_ns)
         row = pack_state(to_s(d.stamp_ns), out)
         self.last_values = unpack_state(row)
         self._publish_state(row)
         self.sup.controlled(out.u_commanded[0], c.voltage_limit)
 
     # -- outputs ------------------------------------------------------------
-    def publish_zero(self):
-        """Command the wheels to stop."""
-        self.pub.publish(voltages_to_msg(np.zeros(2)))
+    def publish_zero(self, stamp_ns=None):
+        """Command the wheels to stop (stamped ``stamp_ns``, the node clock's now if None)."""
+        self._publish_voltages(np.zeros(2), stamp_ns)
+
+    def _publish_voltages(self, u, stamp_ns=None):
+        """Publish ``wheel_voltages`` and, while subscribed, ``wheel_voltages_stamped``."""
+        self.pub.publish(voltages_to_msg(u))
+        if self.stamped_pub.get_subscription_count():
+            stamp = self._now() if stamp_ns is None else stamp_ns
+            self.stamped_pub.publish(voltages_to_joint_state(u, stamp, self.joint_names))
 
     def _publish_state(self, row):
         """Publish the controller state of one answered pose (skipped while unread)."""
@@ -441,6 +460,7 @@ class FollowerController(FormationNode):
         """Stop the robot: publish zero voltages and wait briefly; write the state record."""
         self.publish_zero()
         self.pub.wait_for_all_acked(Duration(seconds=1.0))
+        self.stamped_pub.wait_for_all_acked(Duration(seconds=1.0))
         if self.state_record is not None:   # after the zero voltages: they come first
             try:
                 path = write_state_record(self.state_record, self.robot, self.state_rows)

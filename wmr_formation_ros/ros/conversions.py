@@ -14,9 +14,11 @@ from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped, Transform,
 from nav_msgs.msg import Odometry
 import numpy as np
 from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
+from .command_guard import check_command, CommandError, WHEEL_JOINTS
 from .validation import check_voltage_command, position_of, QUATERNION_TOLERANCE, yaw_of
 from ..core.geometry import yaw_to_quaternion
 from ..core.leader import Reference
@@ -152,6 +154,33 @@ def msg_to_voltages(msg):
     if reason is not None:
         raise ValueError(f'wheel_voltages: {reason}')
     return np.asarray(msg.data, dtype=float)
+
+
+def voltages_to_joint_state(u, stamp_ns, joint_names=WHEEL_JOINTS):
+    """
+    Wheel voltages to the stamped command (``wheel_voltages_stamped``, ``JointState``).
+
+    ``header.stamp`` = ``stamp_ns`` (the pose the command answers), ``frame_id`` empty,
+    ``name`` = ``joint_names`` (right wheel first), ``effort`` = ``(u_right, u_left)`` in V,
+    position and velocity empty.
+    """
+    msg = JointState(name=list(joint_names), effort=[float(u[0]), float(u[1])])
+    msg.header.stamp = ns_to_time(stamp_ns)
+    return msg
+
+
+def joint_state_to_voltages(msg, joint_names=WHEEL_JOINTS):
+    """
+    Parse a stamped command; return ``(stamp_ns, voltages (2,))``.
+
+    Raises :class:`~.command_guard.CommandError` (a ``ValueError`` with the
+    :class:`~.command_guard.Reject` reason) unless it names ``joint_names`` in that
+    order, leaves position and velocity empty and holds two finite efforts.
+    """
+    problem = check_command(msg.effort, msg.name, joint_names, msg.position, msg.velocity)
+    if problem is not None:
+        raise CommandError(problem[0], f'wheel_voltages_stamped: {problem[1]}')
+    return time_to_ns(msg.header.stamp), np.asarray(msg.effort, dtype=float)
 
 
 def odometry_msg(pose, twist, stamp_ns, frame_id, child_frame_id):

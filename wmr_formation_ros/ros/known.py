@@ -33,6 +33,7 @@ PER_ROBOT_PREFIXES = ('initial_poses.',)   # initial_poses.<robot>: one per robo
 @functools.lru_cache(maxsize=1)
 def known_parameters():
     """Return ``{name: Parameter.Type or None}`` of every parameter a node declares."""
+    from ..nodes.command_guard import guard_specs
     from ..nodes.follower_controller import follower_specs
     from ..nodes.formation_visualizer import visualizer_specs
     from ..nodes.plant_simulator import simulator_specs
@@ -42,7 +43,7 @@ def known_parameters():
     known = dict(TOOL_KEYS)
     known.update(BUILTIN_KEYS)
     for specs in (follower_specs(), leader_specs(), simulator_specs(), visualizer_specs(),
-                  team_guard_specs()):
+                  team_guard_specs(), guard_specs()):
         for name, spec in specs.items():
             default = spec.default if spec.default is not None else shipped_defaults().get(name)
             known[name] = spec.ptype if spec.ptype is not None else (
