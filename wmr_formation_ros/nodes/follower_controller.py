@@ -43,7 +43,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Bool, Float64MultiArray
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
@@ -108,6 +108,12 @@ def follower_specs():
         'reapproach_speed': Spec('m/s, largest extra speed of a re-approach after arming or '
                                  'a jump', ptype=D, default=check.REAPPROACH_SPEED,
                                  bounds=_upto('reapproach_speed')),
+        'resume_window': Spec('s: a fail-safe at most this long resumes (voltage ramp and '
+                              're-approach); a longer one disarms (call ~/arm)', ptype=D,
+                              default=check.RESUME_WINDOW, bounds=_upto('resume_window')),
+        'allow_live_gain_changes': Spec('accept changes of controller, gains and model '
+                                        'while armed (else refused: ~/disarm first)',
+                                        ptype=B, default=False, read_only=True),
         'quaternion_tolerance': Spec('allowed | |q| - 1 | of an orientation quaternion',
                                      ptype=D, default=check.QUATERNION_TOLERANCE,
                                      bounds=(0.0, 1.0)),
@@ -215,6 +221,9 @@ class FollowerController(FormationNode):
         self.add_post_set_parameters_callback(guard(self._apply, 'a parameter change'))
         for service, callback in (('~/arm', self._arm), ('~/disarm', self._disarm)):
             self.create_service(Trigger, service, guard(callback, service))
+        self.create_subscription(   # the team stop latch (issue #19)
+            Bool, contract.TEAM_ESTOP.name, guard(self._on_team_stop, 'the team stop callback'),
+            **self.qos_reports.subscription_kwargs(contract.requested(contract.TEAM_ESTOP)))
         self.watchdog = None
         if not self.sup.lockstep:
             self.watchdog = self.create_timer(0.5 * view['control_period'],
@@ -266,6 +275,11 @@ class FollowerController(FormationNode):
         self._flush()
         return response
 
+    def _on_team_stop(self, msg):
+        if self.sup.team_stop(msg.data):
+            self.publish_zero()
+        self._flush()
+
     def _disarm(self, _request, response):
         answer = self.sup.disarm()
         self.publish_zero()
@@ -299,8 +313,9 @@ class FollowerController(FormationNode):
             self._pending_change = None
             return SetParametersResult(successful=False, reason=error_message(exc))
         # a valid change may still be refused while armed (safety parameters, a higher limit)
-        reason = check.armed_change_error(self.params.view, {n: view[n] for n in names}) \
-            if self.sup.armed else None
+        reason = check.armed_change_error(
+            self.params.view, {n: view[n] for n in names},
+            allow_gains=self.params.view['allow_live_gain_changes']) if self.sup.armed else None
         if reason is not None:
             self._pending_change = None
             return SetParametersResult(successful=False, reason=reason)
@@ -331,7 +346,8 @@ class FollowerController(FormationNode):
 
     # -- inputs: convert, ask the supervisor, act ---------------------------
     def _on_reference(self, msg):
-        self.sup.reference_publishers(self.ref_sub.get_publisher_count(), self._steady())
+        self.sup.reference_publishers(self.ref_sub.get_publisher_count(), self._steady(),
+                                      self._now())
         try:
             stamp, frame, ref = msg_to_reference(msg, self.quaternion_tolerance)
             error = None
@@ -426,7 +442,8 @@ class FollowerController(FormationNode):
             self.state_pub.publish(Float64MultiArray(data=array('d', row)))
 
     def _on_diagnostics_timer(self):
-        self.sup.reference_publishers(self.ref_sub.get_publisher_count(), self._steady())
+        self.sup.reference_publishers(self.ref_sub.get_publisher_count(), self._steady(),
+                                      self._now())
         self._flush()
         self._publish_diagnostics()
 
@@ -447,6 +464,7 @@ class FollowerController(FormationNode):
             now, status_name(self.robot), self.robot, level, message, mode.value,
             self.last_values if mode.reports_values else {},
             (('armed', str(self.sup.armed).lower()), ('ready', str(self.sup.ready).lower()),
+             ('team_stop', str(self.sup.team_stopped).lower()),
              ('poses_repeated', str(self.sup.dropped['repeated'])),
              ('poses_out_of_order', str(self.sup.dropped['out_of_order'])),
              ('pose_age_p50_ms', 'nan' if ages is None else f'{ages[0] / 1e6:.3f}'),
