@@ -22,6 +22,7 @@ from rcl_interfaces.srv import SetParameters
 from ros_test_utils import (connect_follower, output_of, params_files, ProbeNode, ROOT,
                             start_node, stop_nodes)
 from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
 
 from wmr_formation_ros.core.leader import Reference
 from wmr_formation_ros.core.timing import to_s
@@ -143,7 +144,10 @@ def follower(tmp_path_factory):
     env = make_ros_env(tmp / 'ros_log')
     proc = start_node('follower_controller',
                       ['-r', f'__ns:=/{ROBOT}', *params_files(1),
-                       '-p', 'allow_condition_55_violation:=false'], env, tmp)
+                       '-p', 'allow_condition_55_violation:=false',
+                       # these tests resume after fail-safes of 1-1.5 s (issue #5); the
+                       # disarm after resume_window (issue #19) is tested elsewhere
+                       '-p', 'resume_window:=5.0'], env, tmp)
     try:
         with ProbeNode(env) as probe:
             driver = Driver(probe)
@@ -296,6 +300,13 @@ def test_stale_reference_zeroes(follower):
     late = [r for t, r in rows if t > POSE_TIMEOUT + SLACK]
     assert late and all(r[INDEX['failsafe']] == 1.0 for r in late)
     assert all(r[INDEX['u_r']] == 0.0 and r[INDEX['u_l']] == 0.0 for r in late)
+    # references 0.8 s in the past are a new time line: a restarted leader, which
+    # disarms the follower (issue #19); nothing moves until ~/arm
+    row = d.good()
+    assert row[INDEX['u_r']] == 0.0 and row[INDEX['u_l']] == 0.0
+    assert 'leader restarted' in output_of(_proc)
+    arm = d.probe.node.create_client(Trigger, f'{NODE}/arm')
+    assert d.probe.call(arm, Trigger.Request(), resend=1.0).success
     assert_controlled(d.good())   # the leader is back
 
 
