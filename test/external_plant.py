@@ -2,12 +2,13 @@
 A lab's robots as the tests see them: an external pose source and motor driver process.
 
 Not the package's ``plant_simulator``: its own rclpy node, clock, QoS choices, message
-building and record.  Per robot it publishes ``/<robot>/pose`` (PoseStamped, by default
-*reliable* as ``vrpn_mocap`` does) stamped with its own wall clock at ``--rate`` Hz and
-applies the newest ``/<robot>/wheel_voltages`` with a zero-order hold (braking after
-``--command-timeout`` without a command, as docs/hardware.md asks of a driver).  The
-robots' motion comes from the core's rigid-body model (:class:`core.plant.TeamPlant`,
-the mathematics only) started at the scenario's initial poses.
+building and record.  Per robot it publishes ``/<robot>/pose`` (``--pose-topic``;
+PoseStamped, by default *reliable* as ``vrpn_mocap`` does) stamped with its own wall
+clock at ``--rate`` Hz and applies the newest ``/<robot>/wheel_voltages``
+(``--voltage-topic``) with a zero-order hold (braking after ``--command-timeout``
+without a command, as docs/hardware.md asks of a driver).  The robots' motion comes
+from the core's rigid-body model (:class:`core.plant.TeamPlant`, the mathematics only)
+started at the scenario's initial poses.
 
 The clock starts when the first leader reference arrives (the robots stand still and
 the mocap starts once the leader is up).  Options disturb the pose stream as best-effort
@@ -93,14 +94,14 @@ class ExternalPlant:
         self.node = rclpy.create_node('external_plant', context=self.context)
         pose_qos = QoSProfile(depth=10, reliability=(
             ReliabilityPolicy.BEST_EFFORT if args.best_effort else ReliabilityPolicy.RELIABLE))
-        self.pose_pubs = [self.node.create_publisher(PoseStamped, f'/{r}/pose', pose_qos)
-                          for r in self.robots]
+        self.pose_pubs = [self.node.create_publisher(
+            PoseStamped, args.pose_topic.format(robot=r), pose_qos) for r in self.robots]
         n = len(self.robots)
         self.u = np.zeros((n, 2))
         self.last_command = [None] * n
         for i, robot in enumerate(self.robots):
             self.node.create_subscription(
-                Float64MultiArray, f'/{robot}/wheel_voltages',
+                Float64MultiArray, args.voltage_topic.format(robot=robot),
                 lambda msg, i=i: self._on_voltages(i, msg), 10)
         self.node.create_subscription(
             MultiDOFJointTrajectory, '/leader/reference', self._on_reference,
@@ -206,6 +207,9 @@ def main(argv=None):
     parser.add_argument('--seed', type=int, default=1)
     parser.add_argument('--stamp-offset', type=float, default=0.0)
     parser.add_argument('--command-timeout', type=float, default=0.2)
+    # a lab's own topic names ({robot}: the robot's name), e.g. /mocap/{robot}/pose
+    parser.add_argument('--pose-topic', default='/{robot}/pose')
+    parser.add_argument('--voltage-topic', default='/{robot}/wheel_voltages')
     args = parser.parse_args(argv)
     plant = ExternalPlant(args)
     executor = SingleThreadedExecutor(context=plant.context)

@@ -2,9 +2,11 @@
 rosbag2 (MCAP) recordings of a formation run, written and read with ``rosbags``.
 
 No ROS installation is needed.  A bag written by ``wmr-formation run --record`` holds
-the contract topics as serialized CDR with the receive time as the bag timestamp, and
-in ``metadata.yaml`` ``custom_data[TEAM_KEY]`` a JSON document describing the team
-(:func:`team_info`): robots, formation vectors, mode and the parameter files' paths;
+the contract topics as serialized CDR with the receive time as the bag timestamp (a
+topic that ``--remap`` moved under its real name), and in ``metadata.yaml``
+``custom_data[TEAM_KEY]`` a JSON document describing the team (:func:`team_info`):
+robots, formation vectors, mode, the parameter files' paths and, per robot, the
+recorded name of each contract topic (``topics``, read by :func:`topic_names`);
 the files' *contents* are in one ``/formation/config`` message (``std_msgs/String``,
 JSON ``{"team": ..., "files": {path: text}}``, offered transient local) written at
 the start of the bag.  :func:`read_series` turns a bag back into the series dict of
@@ -13,9 +15,9 @@ share one metrics (:func:`core.metrics.compute_metrics`) and one plotting
 (:func:`plotting.plot_run`) code path.
 
 Time base: the header stamps of ``/<robot>/ground_truth`` (``/<robot>/pose`` without
-simulator) of the first robot; ``t`` = stamp - first stamp.  Other robots, the
-leader reference (extrapolated to the stamp) and the controller state are taken at
-the newest stamp not after each step.  ``wheel_voltages`` carry no stamp: in
+simulator, or where a remap put it) of the first robot; ``t`` = stamp - first stamp.
+Other robots, the leader reference (extrapolated to the stamp) and the controller
+state are taken at the newest stamp not after each step.  ``wheel_voltages`` carry no stamp: in
 lockstep the message answering step k is found with the follower's controller state
 (:func:`lockstep_voltages`: a bag may have lost messages, so the k-th message is not
 step k's in general); in real time the voltage held over step k is the newest
@@ -36,16 +38,30 @@ from .core.reference import held_references, hold_index
 from .core.series import derive, unknown
 from .core.timing import stamp_ns
 from .diagnostics import INDEX, SIZE, state_at
+from .remaps import parse_remap, robot_topics
 
 TEAM_KEY = 'wmr_formation_ros/team'
 
 
-def team_info(config, variant, files, robots, rho, theta, mode, simulator, duration):
-    """JSON-able description of a team, stored in the bag's ``custom_data``."""
-    return {'config': str(config), 'variant': variant, 'files': [str(f) for f in files],
+def team_info(config, variant, files, robots, rho, theta, mode, simulator, duration,
+              topics=None, remaps=()):
+    """
+    JSON-able description of a team, stored in the bag's ``custom_data``.
+
+    ``topics`` is ``{robot: {contract name: recorded topic}}``
+    (:func:`wmr_formation_ros.remaps.team_topics`): a remapped topic is recorded under
+    its real name, and the readers find it here (:func:`topic_names`); ``remaps`` the
+    ``ROBOT:FROM:=TO`` texts the run was given.
+    """
+    info = {'config': str(config), 'variant': variant, 'files': [str(f) for f in files],
             'robots': list(robots),
             'rho': [float(r) for r in rho], 'theta': [float(t) for t in theta],
             'mode': mode, 'simulator': bool(simulator), 'duration': duration}
+    if topics is not None:
+        info['topics'] = {r: dict(names) for r, names in topics.items()}
+    if remaps:
+        info['remaps'] = [str(r) for r in remaps]
+    return info
 
 
 class BagWriter:
@@ -167,10 +183,11 @@ def read_series(path):
     robots = info['robots']
     rho, theta = np.array(info['rho']), np.array(info['theta'])
     source = contract.pose_source(info['simulator']).name
+    names = {robot: topic_names(info, robot) for robot in robots}   # remapped: real names
 
     def samples(robot):
         rows = []
-        for recv, msg in msgs.get(f'/{robot}/{source}', []):
+        for recv, msg in msgs.get(names[robot][source], []):
             pose = msg.pose.pose if source == 'ground_truth' else msg.pose
             v = ([msg.twist.twist.linear.x, msg.twist.twist.angular.z]
                  if source == 'ground_truth' else [np.nan, np.nan])
@@ -181,7 +198,7 @@ def read_series(path):
 
     base = samples(robots[0])
     if not base:
-        raise ValueError(f'{path}: no /{robots[0]}/{source} messages')
+        raise ValueError(f'{path}: no {names[robots[0]][source]} messages')
     stamps = np.array([r[0] for r in base], dtype=np.int64)
     n, steps = len(robots), len(stamps)
     pose = np.full((steps, n, 3), np.nan)
@@ -196,13 +213,13 @@ def read_series(path):
         v[:, i] = _held(src, [r[3] for r in rows], stamps, 2)
         measured_rows = [(_ns(m.header.stamp), [m.pose.position.x, m.pose.position.y,
                                                 _yaw(m.pose.orientation)])
-                         for _r, m in msgs.get(f'/{robot}/pose', [])]
+                         for _r, m in msgs.get(names[robot]['pose'], [])]
         measured_rows.sort(key=lambda r: r[0])
         measured[:, i] = _held([r[0] for r in measured_rows], [r[1] for r in measured_rows],
                                stamps, 3)
-        volts = msgs.get(f'/{robot}/wheel_voltages', [])
+        volts = msgs.get(names[robot]['wheel_voltages'], [])
         values = [list(m.data)[:2] for _r, m in volts]
-        state = [list(m.data) for _r, m in msgs.get(contract.CONTROLLER_STATE.of(robot), [])
+        state = [list(m.data) for _r, m in msgs.get(names[robot]['controller_state'], [])
                  if len(m.data) == SIZE]
         if info['mode'] == 'lockstep':
             # the voltage answering each stamp (lost messages: not the k-th message)
@@ -265,19 +282,14 @@ def topic_names(info, robot, pose_topics=None, voltage_topics=None):
     Pose and voltage topics of ``robot``: a flag, else the bag's team info, else the contract.
 
     The team info may name them as ``info['topics'][robot] = {'pose': ..,
-    'wheel_voltages': ..}`` or as remaps ``info['remaps'] = ['ROBOT:pose:=/TOPIC', ...]``
-    (the form of ``wmr-formation run --remap``).
+    'wheel_voltages': ..}`` (what ``wmr-formation run`` records: the real names) or as
+    remaps ``info['remaps'] = ['ROBOT:pose:=/TOPIC', ...]`` (the form of
+    ``wmr-formation run --remap``, resolved as rcl does:
+    :func:`wmr_formation_ros.remaps.resolve`); ``topics`` wins.
     """
-    names = {'pose': contract.POSE.of(robot),
-             'wheel_voltages': contract.WHEEL_VOLTAGES.of(robot),
-             'ground_truth': contract.GROUND_TRUTH.of(robot),
-             'controller_state': contract.CONTROLLER_STATE.of(robot)}
     info = info or {}
-    for text in info.get('remaps', []) or []:
-        head, _sep, target = str(text).partition(':=')
-        who, _colon, source = head.partition(':')
-        if who.strip('/') == robot and source.strip('/') in names and target:
-            names[source.strip('/')] = target if target.startswith('/') else f'/{robot}/{target}'
+    remaps = [parse_remap(text) for text in info.get('remaps', []) or []]
+    names = robot_topics(robot, remaps, simulator=True)
     names.update((info.get('topics') or {}).get(robot, {}))
     if pose_topics and robot in pose_topics:
         names['pose'] = pose_topics[robot]

@@ -14,8 +14,10 @@
    once every one is ready (:func:`wmr_formation_ros.ros.team_arming.arm_team`);
    watched by the bringup's own node (the ``recorder`` part)
    (:class:`wmr_formation_ros.ros.monitor.Monitor`: progress, controller states,
-   optional rosbag2 recording).  At the end (the simulator reached ``duration``, the
-   wall-clock ``duration`` passed without simulator, or Ctrl-C) every child gets
+   optional rosbag2 recording; topics that ``--remap`` moved are watched and recorded
+   under their real names, :mod:`wmr_formation_ros.remaps`, and the bag's team info
+   maps every contract name to the recorded one).  At the end (the simulator reached
+   ``duration``, the wall-clock ``duration`` passed without simulator, or Ctrl-C) every child gets
    SIGINT (followers publish zero voltages, the simulator writes its record), then
    SIGTERM and SIGKILL after a timeout;
 3. :func:`report` -- ``metrics.json`` + ``series.npz`` (:func:`results.save_run`),
@@ -41,6 +43,7 @@ from .core.metrics import compute_metrics
 from .diagnostics import read_state_records, state_at
 from .network import network_env
 from .processes import node_command, NodeProcess, stop_processes
+from .remaps import team_topics
 from .results import format_summary, save_run
 from .team import load, RECORDER, replicated_file, select_parts, team_specs, VISUALIZER
 
@@ -171,6 +174,7 @@ class Team:
     specs: list
     record_npz: Path = None
     states_dir: Path = None   # the followers' controller-state records (no bag, local team)
+    topics: dict = None   # {robot: {contract name: real topic}} after the remaps
 
     @property
     def robots(self):
@@ -219,7 +223,8 @@ def prepare(options):
         specs = select_parts(specs, options.only, scenario.robots)
         if not any(s.executable == 'plant_simulator' for s in specs):
             record_npz = None   # the simulator (if any) runs elsewhere
-    return Team(files, scenario, duration, specs, record_npz, states_dir)
+    topics = team_topics(scenario.robots, options.remaps, options.simulator)
+    return Team(files, scenario, duration, specs, record_npz, states_dir, topics)
 
 
 def _start(spec, env, log_dir):
@@ -274,7 +279,8 @@ def run_team(options, team, env, network, bag=None, stream=sys.stdout):
     start = time.perf_counter()
     try:
         monitor = Monitor(domain_id, robots, options.simulator, bag,
-                          options.progress, states=team.states_dir is None)
+                          options.progress, states=team.states_dir is None,
+                          topics=team.topics)
         # Start order closes the recorder's start-up races.  The lockstep simulator
         # steps only once a /clock listener exists, and the only one is the leader
         # (the followers do not use sim time): the simulator and the followers start
@@ -283,9 +289,8 @@ def run_team(options, team, env, network, bag=None, stream=sys.stdout):
         last = [s for s in team.specs if s.executable in ('virtual_leader', VISUALIZER)]
         first = [s for s in team.specs if s not in last]
         children = [_start(spec, env, log_dir) for spec in first]
-        ends = ('/wheel_voltages', '/controller_state') + (
-            ('/ground_truth',) if options.simulator else ())
-        _wait_for(monitor, children, [t for t in monitor.topics if t.endswith(ends)], stop)
+        # every follower's publishers (and the simulator's), where the remaps put them
+        _wait_for(monitor, children, monitor.followers_publishing(), stop)
         children += [_start(spec, env, log_dir) for spec in last]
         _wait_for(monitor, children, [contract.REFERENCE.name], stop)
         if not options.simulator and options.arm:
@@ -471,7 +476,8 @@ def run(options, stream=sys.stdout):
     if options.record is not None:
         rho, theta = team.formation()
         info = team_info(options.config, options.variant, team.files, team.robots, rho, theta,
-                         options.mode, options.simulator, team.duration)
+                         options.mode, options.simulator, team.duration, team.topics,
+                         options.remaps)
         info['domain_id'] = domain_id
         bag = BagWriter(options.record, info)
     try:

@@ -32,7 +32,7 @@ import yaml
 
 from . import contract
 from .bag import (lockstep_voltages, parse_topic_flag, read_messages, read_series,
-                  read_tracks)
+                  read_tracks, topic_names)
 from .core import identification as ident
 from .core.checks import evaluate, parse_thresholds
 from .core.config import load_parameter_files, node_parameters, WILDCARD
@@ -544,17 +544,17 @@ def cmd_parity(args):
 def run_facts(bag, series, info, metrics):
     """Facts for :func:`core.checks.evaluate` from a bag and its metrics."""
     robots = info['robots']
-    topics = [name for r in robots for name in contract.robot_topics(r, info['simulator'])]
-    msgs = read_messages(bag, topics)
+    names = {r: topic_names(info, r) for r in robots}   # remapped topics: their real names
+    msgs = read_messages(bag, {name for r in robots for name in names[r].values()})
     failsafe, misses = [], []
-    source = contract.pose_source(info['simulator'])
+    source = contract.pose_source(info['simulator']).name
     for robot in robots:
-        states = msgs.get(contract.CONTROLLER_STATE.of(robot), [])
+        states = msgs.get(names[robot]['controller_state'], [])
         flags = np.array([m.data[INDEX['failsafe']] for _r, m in states if len(m.data) == SIZE])
         failsafe.append(int(np.sum(np.diff(np.concatenate([[0.0], flags])) > 0.5))
                         if flags.size else None)
-        poses = [r for r, _m in msgs.get(source.of(robot), [])]
-        volts = np.array([r for r, _m in msgs.get(contract.WHEEL_VOLTAGES.of(robot), [])],
+        poses = [r for r, _m in msgs.get(names[robot][source], [])]
+        volts = np.array([r for r, _m in msgs.get(names[robot]['wheel_voltages'], [])],
                          dtype=np.int64)
         if not poses:
             misses.append(None)

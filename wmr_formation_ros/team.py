@@ -24,6 +24,7 @@ scenario ``1``/``2``/``3``, a scenario name or a scenario parameter file, in the
   ``follower_controller`` process each;
 * ``remaps`` (:func:`parse_remap`, e.g. ``follower_1:pose:=/vrpn_mocap/robot1/pose``)
   remap one topic of one follower (in a ``follower_team`` process: of that node only);
+  the visualizer gets the same topics (:mod:`wmr_formation_ros.remaps`);
 * :func:`select_parts` keeps a subset of the team (``--only leader,recorder``,
   ``--only follower_2``) with exactly the parameters of the whole team, so that the
   parts started on several computers agree (docs/multi_machine.md).
@@ -36,6 +37,7 @@ from . import contract
 from .core.config import scenario_files
 from .core.simulation import Scenario
 from .processes import node_command, PACKAGE
+from .remaps import observer_remaps, parse_remap, Remap, team_topics
 
 VISUALIZER = 'formation_visualizer'
 TEAM = 'follower_team'
@@ -121,33 +123,6 @@ def parse_bool(text):
     if value in ('false', '0', 'no', 'off'):
         return False
     raise ValueError(f'expected true or false, not {text!r}')
-
-
-@dataclass(frozen=True)
-class Remap:
-    """One topic remap of one follower: ``robot:source:=target``."""
-
-    robot: str
-    source: str
-    target: str
-
-    def argument(self):
-        """
-        Return the ``follower_team`` argument ``robot:source=target``.
-
-        (``:=`` outside ``--ros-args`` is rcl's deprecated global remap syntax.)
-        """
-        return f'{self.robot}:{self.source}={self.target}'
-
-
-def parse_remap(text, sep=':='):
-    """Parse ``ROBOT:FROM:=TO`` (``follower_1:pose:=/vrpn_mocap/robot1/pose``); ValueError."""
-    head, sep, target = str(text).partition(sep)
-    robot, colon, source = head.partition(':')
-    if not (sep and colon and robot.strip('/') and source and target):
-        raise ValueError(f'a remap is ROBOT:FROM:=TO (e.g. follower_1:pose:=/vrpn_mocap/'
-                         f'robot1/pose), not {text!r}')
-    return Remap(robot.strip('/'), source, target)
 
 
 # parts of a team that --only names besides the robots
@@ -304,9 +279,7 @@ def team_specs(config, variant='default', simulator=True, lockstep=False, durati
     if per < 1:
         raise ValueError(f'followers_per_process must be >= 1, not {per}')
     remaps = [r if isinstance(r, Remap) else parse_remap(r) for r in remaps]
-    strangers = sorted({r.robot for r in remaps} - set(scenario.robots))
-    if strangers:
-        raise ValueError(f'remap for {strangers}: not a robot of the team {scenario.robots}')
+    topics = team_topics(scenario.robots, remaps, simulator)   # ValueError: bad remaps
     if per == 1:
         for robot in scenario.robots:
             specs.append(ProcessSpec('follower_controller', 'follower_controller',
@@ -322,8 +295,11 @@ def team_specs(config, variant='default', simulator=True, lockstep=False, durati
                                          r.argument() for r in remaps if r.robot in group)))
     if visualizer:
         rho, theta = scenario.formation()
+        source = contract.pose_source(simulator)
+        # the poses the followers read, wherever a remap put them
+        moved = observer_remaps(topics, (source.name,))
         specs.append(ProcessSpec(VISUALIZER, VISUALIZER, '', files, (
             ('formation_rho', tuple(float(r) for r in rho)),
             ('formation_theta', tuple(float(t) for t in theta)),
-            ('source', contract.pose_source(simulator).name))))
+            ('source', source.name)), remaps=moved))
     return specs

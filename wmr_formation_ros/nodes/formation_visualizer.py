@@ -15,7 +15,10 @@ Subscribes ``/<robot>/ground_truth`` (``source: ground_truth``, simulation) or
 * ``leader`` (ARROW, id 0) and ``leader_path`` (LINE_STRIP, id 0).
 
 ``formation_rho`` / ``formation_theta`` hold the formation vectors in the order of
-``robots`` (the bringup and the launch file pass them from the team config).
+``robots`` (the bringup and the launch file pass them from the team config).  When the
+followers' poses are remapped (``--remap``), the bringup and the launch file give this
+node the same topics with fully qualified remaps (``-r /follower_1/pose:=/mocap/...``,
+:func:`wmr_formation_ros.remaps.observer_remaps`).
 """
 
 from collections import deque

@@ -11,7 +11,13 @@ The bringup's own rclpy node: progress display, controller-state collection, bag
   still has the controller's estimates, weights and commanded voltages
   (:meth:`Monitor.controller_states`);
 * with a bag (:class:`wmr_formation_ros.bag.BagWriter`) writes every contract topic
-  as received (serialized CDR, receive time as timestamp).
+  as received (serialized CDR, receive time as timestamp); a topic that a follower's
+  remap moved (``topics``, :func:`wmr_formation_ros.remaps.team_topics`) is
+  subscribed and recorded under its real name.
+
+:meth:`Monitor.followers_publishing` names what the bringup waits for before it starts
+the leader: every follower's voltage and controller-state publishers (and the
+simulator's ground truth), where the remaps put them.
 
 Without a bag the subscriptions are *passive*: they live on a node no executor
 spins and their samples are taken in batches when the progress is shown (four
@@ -27,6 +33,7 @@ import numpy as np
 
 from .. import contract
 from ..diagnostics import INDEX, SIZE
+from ..remaps import robot_topics
 
 START_RESEND = 0.5   # s: repeat an unanswered ~/start request (idempotent)
 STATE_DEPTH = 1000   # reader history of a passive controller_state subscription
@@ -59,17 +66,24 @@ class Monitor:
     states : bool
         Collect every ``controller_state`` row (without a bag; off when the
         followers write their own records, ``state_record_dir``).
+    topics : dict, optional
+        ``{robot: {contract name: real topic}}``
+        (:func:`wmr_formation_ros.remaps.team_topics`): where the followers' remaps put
+        their topics; subscribed and recorded under the real names.  Default: the
+        contract names.
 
     """
 
-    def __init__(self, domain_id, robots, simulator, bag=None, progress=True, states=True):
+    def __init__(self, domain_id, robots, simulator, bag=None, progress=True, states=True,
+                 topics=None):
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.serialization import deserialize_message
         from rclpy.signals import SignalHandlerOptions
         self.rclpy, self.deserialize = rclpy, deserialize_message
         self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=int(domain_id),
+        # args=[]: the bringup's own command line (its --remap texts) is not for rcl
+        rclpy.init(args=[], context=self.context, domain_id=int(domain_id),
                    signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node('formation_bringup', context=self.context)
         try:  # the recorder must keep up with a lockstep team: the faster executor
@@ -90,20 +104,25 @@ class Monitor:
         self.diagnostics = []   # raw /diagnostics not yet read by status()
         self.leader_time = None
         self.errors = {r: float('nan') for r in self.robots}   # newest ||e_i|| reported
-        topics = {}
+        if topics is None:
+            topics = {r: robot_topics(r, simulator=simulator) for r in self.robots}
+        self.owner = {}   # real topic name -> robot
+        self.names = {r: dict(topics[r]) for r in self.robots}
         # wheel voltages first: within one wait the executor takes them before the
         # ground truth of the next step (bag.read_series aligns by receive order)
+        topics = {}
         for robot in self.robots:
-            for name, topic in sorted(contract.robot_topics(robot, simulator).items(),
-                                      key=lambda kv: kv[1] is not contract.WHEEL_VOLTAGES):
-                topics[name] = topic
+            for leaf, name in sorted(self.names[robot].items(),
+                                     key=lambda kv: kv[0] != contract.WHEEL_VOLTAGES.name):
+                topics[name] = contract.BY_NAME[leaf]
+                self.owner[name] = robot
         for topic in (contract.REFERENCE, contract.CLOCK, contract.DIAGNOSTICS):
             topics[topic.name] = topic
         self.topics = topics
         self.subscriptions = {}
         if self.passive is not None:   # only what status() reads, and the states
-            self.wanted = {contract.CONTROLLER_STATE.of(r) for r in self.robots} \
-                if states else set()
+            self.wanted = {self.names[r][contract.CONTROLLER_STATE.name]
+                           for r in self.robots} if states else set()
             if progress:
                 self.wanted.add(contract.DIAGNOSTICS.name)
         else:
@@ -151,6 +170,12 @@ class Monitor:
         call_trigger(self.node, contract.START_SERVICE, self.spin, timeout,
                      lambda: bool(stop['count']), resend=START_RESEND)
 
+    def followers_publishing(self):
+        """Real names of the per-robot topics whose publishers the bringup waits for."""
+        wait = (contract.WHEEL_VOLTAGES, contract.CONTROLLER_STATE, contract.GROUND_TRUTH)
+        return [name for name, topic in self.topics.items()
+                if name in self.owner and topic in wait]
+
     def matched(self, names):
         """Return whether every topic of ``names`` has a (matched) publisher."""
         return all(self.subscriptions[t].get_publisher_count() > 0 if t in self.subscriptions
@@ -179,7 +204,7 @@ class Monitor:
 
     def _keep(self, name, topic, data):
         if topic is contract.CONTROLLER_STATE:
-            self.states[name.split('/')[1]].append(data)
+            self.states[self.owner[name]].append(data)
         elif topic is contract.DIAGNOSTICS:
             self.diagnostics.append(data)
         self.latest[name] = data

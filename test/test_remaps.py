@@ -1,0 +1,119 @@
+"""Resolving a follower's contract topics through ``--remap`` (ROS-free, issue #19 item 5)."""
+
+import pytest
+
+from wmr_formation_ros.bag import team_info, topic_names
+from wmr_formation_ros.remaps import (expand, observer_remaps, parse_remap, resolve,
+                                      robot_topics, team_topics)
+from wmr_formation_ros.team import team_specs
+
+ROBOTS = ['follower_1', 'follower_2']
+MOCAP = ['follower_1:pose:=/mocap/follower_1/pose', 'follower_2:pose:=/mocap/follower_2/pose']
+DRIVER = ['follower_1:wheel_voltages:=base/commands',
+          'follower_2:wheel_voltages:=base/commands']
+
+
+def test_names_expand_as_rcl_expands_them_for_a_follower():
+    assert expand('pose', '/follower_1') == '/follower_1/pose'
+    assert expand('/vrpn_mocap/rb1/pose', '/follower_1') == '/vrpn_mocap/rb1/pose'
+    assert expand('base/commands', '/follower_1') == '/follower_1/base/commands'
+    assert expand('~/commands', '/follower_1') == '/follower_1/follower_controller/commands'
+    assert expand('~', '/follower_1') == '/follower_1/follower_controller'
+    assert expand('/mocap/{node}/x', '/r') == '/mocap/follower_controller/x'
+    assert expand('{ns}/pose_mocap', '/follower_2') == '/follower_2/pose_mocap'
+
+
+@pytest.mark.parametrize('bad', ['', '/', 'a//b', 'pose/', '1pose', 'po-se', '/a/ b'])
+def test_invalid_names_are_refused(bad):
+    with pytest.raises(ValueError, match='not a valid topic name'):
+        expand(bad, '/follower_1')
+
+
+def test_a_remap_with_an_invalid_target_is_refused_with_the_flag_text():
+    with pytest.raises(ValueError, match="remap 'follower_1:pose:=/mocap//pose'"):
+        parse_remap('follower_1:pose:=/mocap//pose')
+
+
+def test_a_remap_of_the_node_name_or_namespace_is_refused():
+    with pytest.raises(ValueError, match='a remap moves a topic; __ns'):
+        parse_remap('follower_1:__ns:=/robot_a')
+
+
+def test_resolve_applies_only_the_robots_own_first_matching_remap():
+    remaps = MOCAP + ['follower_1:pose:=/second/rule', 'follower_1:/follower_1/controller_state'
+                      ':=state']
+    assert resolve('pose', 'follower_1', remaps) == '/mocap/follower_1/pose'
+    assert resolve('/follower_1/pose', 'follower_1', remaps) == '/mocap/follower_1/pose'
+    assert resolve('pose', 'follower_2', remaps) == '/mocap/follower_2/pose'
+    # an absolute FROM matches the expanded name, a relative TO lands in the namespace
+    assert resolve('controller_state', 'follower_1', remaps) == '/follower_1/state'
+    assert resolve('wheel_voltages', 'follower_1', remaps) == '/follower_1/wheel_voltages'
+    # a rule that names another robot's topic does not touch this one
+    assert resolve('pose', 'follower_2', ['follower_1:/follower_2/pose:=/x']) == \
+        '/follower_2/pose'
+
+
+def test_robot_topics_follow_the_remaps_but_ground_truth_stays_the_simulators():
+    topics = robot_topics('follower_1', MOCAP + DRIVER + ['follower_1:ground_truth:=/gt'])
+    assert topics == {'pose': '/mocap/follower_1/pose',
+                      'wheel_voltages': '/follower_1/base/commands',
+                      'controller_state': '/follower_1/controller_state',
+                      'ground_truth': '/follower_1/ground_truth'}
+    assert 'ground_truth' not in robot_topics('follower_1', simulator=False)
+
+
+def test_team_topics_refuse_two_robots_on_one_topic_and_strangers():
+    with pytest.raises(ValueError, match='follower_1:pose and follower_2:pose on the same '
+                                         'topic /mocap/pose'):
+        team_topics(ROBOTS, ['follower_1:pose:=/mocap/pose', 'follower_2:pose:=/mocap/pose'],
+                    simulator=False)
+    # onto another robot's contract topic: two followers would drive one motor driver
+    with pytest.raises(ValueError, match='same topic /follower_2/wheel_voltages'):
+        team_topics(ROBOTS, ['follower_1:wheel_voltages:=/follower_2/wheel_voltages'])
+    with pytest.raises(ValueError, match=r"remap for \['follower_9'\]"):
+        team_topics(ROBOTS, ['follower_9:pose:=/x'])
+
+
+def test_observer_remaps_move_exactly_the_remapped_topics():
+    topics = team_topics(ROBOTS, [MOCAP[0]] + DRIVER, simulator=False)
+    assert observer_remaps(topics, ('pose',)) == (
+        ('/follower_1/pose', '/mocap/follower_1/pose'),)
+    assert observer_remaps(topics, ('pose', 'wheel_voltages')) == (
+        ('/follower_1/pose', '/mocap/follower_1/pose'),
+        ('/follower_1/wheel_voltages', '/follower_1/base/commands'),
+        ('/follower_2/wheel_voltages', '/follower_2/base/commands'))
+
+
+def test_the_visualizer_of_a_remapped_team_reads_the_real_pose_topics():
+    specs = team_specs(1, simulator=False, visualizer=True, remaps=[MOCAP[0]] + DRIVER)
+    visualizer = specs[-1]
+    assert visualizer.executable == 'formation_visualizer'
+    assert visualizer.remaps == (('/follower_1/pose', '/mocap/follower_1/pose'),)
+    args = visualizer.ros_args()
+    assert args[args.index('/follower_1/pose:=/mocap/follower_1/pose') - 1] == '-r'
+    # in simulation the visualizer shows the simulator's ground truth: nothing to remap
+    assert team_specs(1, visualizer=True, remaps=MOCAP)[-1].remaps == ()
+
+
+def test_a_team_with_remaps_onto_one_topic_is_refused_before_anything_starts():
+    with pytest.raises(ValueError, match='same topic'):
+        team_specs(1, simulator=False, remaps=['follower_1:pose:=/p', 'follower_2:pose:=/p'])
+
+
+def test_bag_readers_resolve_through_the_recorded_team_info():
+    topics = team_topics(ROBOTS, MOCAP + DRIVER, simulator=False)
+    info = team_info(1, 'default', [], ROBOTS, [1.0, 1.0], [0.0, 0.0], 'realtime', False,
+                     10.0, topics, MOCAP + DRIVER)
+    assert info['remaps'] == MOCAP + DRIVER
+    names = topic_names(info, 'follower_2')
+    assert names['pose'] == '/mocap/follower_2/pose'
+    assert names['wheel_voltages'] == '/follower_2/base/commands'
+    assert names['controller_state'] == '/follower_2/controller_state'
+    # a bag with only the remap texts (no topics) resolves the same way
+    assert topic_names({'remaps': MOCAP + DRIVER}, 'follower_2') == \
+        {**names, 'ground_truth': '/follower_2/ground_truth'}
+    # the command line's flags still win over the bag
+    assert topic_names(info, 'follower_2', pose_topics={'follower_2': '/other'})['pose'] == \
+        '/other'
+    # a bag without team topics: the contract names
+    assert topic_names({}, 'follower_1')['pose'] == '/follower_1/pose'
