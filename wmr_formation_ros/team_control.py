@@ -5,14 +5,15 @@ The venv has no ``ros2`` CLI, so these subcommands are the operator's hands on a
 team that runs on the network (``ROS_DOMAIN_ID`` of the environment or
 ``--domain-id``; docs/hardware.md, "Operating a team"):
 
-* ``stop`` -- the team stop: ``/team/stop`` of the ``team_guard`` (it latches
-  ``/team/estop`` true); then, whether or not a guard answered, ``/team/estop`` true
-  from this process and every follower's ``~/disarm`` and the leader's ``~/pause``
-  (belt and braces: a stop must not depend on one node).  Exit status 1 if a
-  follower did not confirm.
-* ``arm`` -- release the stop (``/team/release``; without a guard ``/team/estop``
-  false from this process), then arm every follower (each refuses until its inputs
-  are good, :func:`~.ros.team_arming.arm_team`).  Nothing moves until ``start``.
+* ``stop`` -- the team stop: ``/team/estop`` true from this process at once, then
+  ``/team/stop`` of the ``team_guard`` (its latch outlives this process), every
+  follower's ``~/disarm`` and the leader's ``~/pause`` (belt and braces: a stop must
+  not depend on one node).  Exit status 1 if a follower did not confirm.
+* ``arm`` -- release the stop: ``/team/release`` when a stop authority is on the graph
+  (a ``/team/estop`` publisher or the release service: this process never overrules
+  it); only when there is none, ``/team/estop`` false from this process.  Then arm
+  every follower (each refuses until its inputs are good,
+  :func:`~.ros.team_arming.arm_team`).  Nothing moves until ``start``.
 * ``start`` -- ``/virtual_leader/start`` (refused while the stop is latched).
 * ``status`` -- listen to ``/diagnostics`` and print one line per follower (state,
   armed, team stop, message), the leader and the guard.
@@ -35,7 +36,9 @@ from . import contract
 
 ARM_SERVICE = re.compile(r'^/(?P<robot>[^/]+(?:/[^/]+)*)/follower_controller/arm$')
 LEADER = '/virtual_leader'
-DISCOVERY_S = 2.0   # s to wait for the team's nodes to be discovered
+DISCOVERY_S = 5.0   # s at most to wait for the team's nodes to be discovered
+STABLE_ROUNDS = 4      # discovery has settled when the followers found are unchanged for 1 s
+EXTRA_LISTEN_S = 3.0   # s more for a follower on the graph that has not reported yet
 
 
 def followers_of(service_names):
@@ -98,13 +101,14 @@ class TeamClient:
         """``named`` (comma-separated) or every follower found within ``wait`` s."""
         if named:
             return [r.strip().strip('/') for r in named.split(',') if r.strip()]
-        found, end = [], time.monotonic() + wait
+        found, stable, end = [], 0, time.monotonic() + wait
         while time.monotonic() < end:
-            self.spin(0.2)
+            self.spin(0.25)
             now = followers_of(n for n, _t in self.node.get_service_names_and_types())
-            if now and now == found:   # stable for one round: discovery settled
-                break
+            stable = stable + 1 if now and now == found else 0
             found = now
+            if stable >= STABLE_ROUNDS:   # unchanged for ~1 s: discovery settled
+                break
         return found
 
     def has_service(self, name, wait=DISCOVERY_S):
@@ -120,6 +124,24 @@ class TeamClient:
             return True
         finally:
             self.node.destroy_client(client)
+
+    def guard_present(self, wait=DISCOVERY_S):
+        """
+        Whether a team stop authority is on the graph (within ``wait`` s of discovery).
+
+        A publisher on ``/team/estop`` (the ``team_guard``, or a lab's e-stop node) or a
+        ``/team/release`` server: then only that authority may release the stop.
+        """
+        end = time.monotonic() + wait
+        while True:
+            if self.node.count_publishers(contract.TEAM_ESTOP.name) > 0:
+                return True
+            names = {n for n, _t in self.node.get_service_names_and_types()}
+            if contract.TEAM_RELEASE_SERVICE in names:
+                return True
+            if time.monotonic() > end:
+                return False
+            self.spin(0.1)
 
     def trigger(self, name, timeout=5.0):
         """Call a ``std_srvs/Trigger``; return ``(success, message)`` (never raises)."""
@@ -144,7 +166,7 @@ class TeamClient:
         self.estop_pub.wait_for_all_acked(Duration(seconds=wait))
         return self.estop_pub.get_subscription_count()
 
-    def statuses(self, seconds):
+    def statuses(self, seconds, wait=DISCOVERY_S, robots=None):
         """Newest ``(level, message, values)`` of every ``/diagnostics`` status name."""
         from diagnostic_msgs.msg import DiagnosticArray
         from .ros import qos
@@ -157,7 +179,26 @@ class TeamClient:
                                        {kv.key: kv.value for kv in status.values})
         sub = self.node.create_subscription(DiagnosticArray, contract.DIAGNOSTICS.name, take,
                                             qos.requested(contract.DIAGNOSTICS))
+        # discovery first (every publisher matched and the count stable), then listen:
+        # the nodes report about once a second
+        count, end = -1, time.monotonic() + wait
+        while time.monotonic() < end:
+            self.spin(0.3)
+            now = sub.get_publisher_count()
+            if now and now == count:
+                break
+            count = now
         self.spin(seconds)
+        # a follower of the team (or found on the graph) that has not reported yet
+        team = self.robots(robots, wait=wait)
+        end = time.monotonic() + EXTRA_LISTEN_S
+        while time.monotonic() < end:
+            if all(f'{r}/follower_controller' in newest for r in team):
+                break
+            self.spin(0.1)
+        for robot in team:
+            newest.setdefault(f'{robot}/follower_controller',
+                              (None, 'no diagnostics received', {'state': 'unknown'}))
         self.node.destroy_subscription(sub)
         return newest
 
@@ -173,17 +214,18 @@ def _client(args):
 
 
 def cmd_stop(args):
-    """Stop the team: guard stop, the latch, every follower disarmed, the leader paused."""
+    """Stop the team: the latch, the guard's stop, every follower disarmed, the leader paused."""
     team = _client(args)
     failed = []
     try:
-        if team.has_service(contract.TEAM_STOP_SERVICE, wait=args.wait):
-            ok, message = team.trigger(contract.TEAM_STOP_SERVICE)
+        # first the latch itself: every follower and the leader act on it at once
+        matched = team.publish_estop(True, wait=args.wait)
+        print(f'{contract.TEAM_ESTOP.name}: true ({matched} subscribers acknowledged)')
+        if team.guard_present(wait=1.0):
+            _ok, message = team.trigger(contract.TEAM_STOP_SERVICE, timeout=args.wait)
             print(f'{contract.TEAM_STOP_SERVICE}: {message}')
         else:
-            print(f'{contract.TEAM_STOP_SERVICE}: no team_guard answers; stopping directly')
-        matched = team.publish_estop(True)
-        print(f'{contract.TEAM_ESTOP.name}: true ({matched} subscribers acknowledged)')
+            print(f'{contract.TEAM_STOP_SERVICE}: no team_guard on the graph')
         for robot in team.robots(args.robots, wait=args.wait):
             ok, message = team.trigger(f'/{robot}/follower_controller/disarm')
             print(f'{robot}: {message}')
@@ -204,14 +246,17 @@ def cmd_arm(args):
     from .ros.team_arming import arm_team
     team = _client(args)
     try:
-        if team.has_service(contract.TEAM_RELEASE_SERVICE, wait=args.wait):
-            ok, message = team.trigger(contract.TEAM_RELEASE_SERVICE)
+        if team.guard_present(wait=args.wait):
+            # only the stop's owner releases it: never overrule a guard from here
+            ok, message = team.trigger(contract.TEAM_RELEASE_SERVICE,
+                                       timeout=args.wait + 5.0)
             print(f'{contract.TEAM_RELEASE_SERVICE}: {message}')
             if not ok:
                 return 1
         else:
             team.publish_estop(False)
-            print(f'{contract.TEAM_ESTOP.name}: false (no team_guard answers)')
+            print(f'{contract.TEAM_ESTOP.name}: false (no team_guard and no other stop '
+                  'publisher on the graph)')
         robots = team.robots(args.robots, wait=args.wait)
         if not robots:
             print('no follower found (is the team running on this ROS_DOMAIN_ID?)',
@@ -245,7 +290,7 @@ def cmd_status(args):
     """Print each follower's mode, the leader's and the guard's state."""
     team = _client(args)
     try:
-        lines = status_lines(team.statuses(args.seconds))
+        lines = status_lines(team.statuses(args.seconds, args.wait, args.robots))
     finally:
         team.close()
     if not lines:
@@ -316,8 +361,9 @@ def register(sub):
     p.set_defaults(func=cmd_start)
     p = sub.add_parser('status', help="print each follower's mode, the leader and the guard")
     common(p)
-    p.add_argument('--seconds', type=positive_float, default=2.0,
-                   help='s to listen to /diagnostics')
+    p.add_argument('--robots', help='comma-separated followers (default: every one found)')
+    p.add_argument('--seconds', type=positive_float, default=1.5,
+                   help='s to listen to /diagnostics once its publishers are discovered')
     p.set_defaults(func=cmd_status)
     p = sub.add_parser('heartbeat', help='publish /team/heartbeat until Ctrl-C')
     common(p)
