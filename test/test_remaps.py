@@ -1,5 +1,6 @@
 """Resolving a follower's contract topics through ``--remap`` (ROS-free, issue #19 item 5)."""
 
+import numpy as np
 import pytest
 
 from wmr_formation_ros.bag import team_info, topic_names
@@ -117,3 +118,46 @@ def test_bag_readers_resolve_through_the_recorded_team_info():
         '/other'
     # a bag without team topics: the contract names
     assert topic_names({}, 'follower_1')['pose'] == '/follower_1/pose'
+
+
+def _odometry_bag(path, stamps_ns, poses):
+    """Write a bag as the recorder does for a remapped follower with pose_type Odometry."""
+    from wmr_formation_ros.bag import BagWriter
+    from wmr_formation_ros.core.geometry import yaw_to_quaternion
+    remaps = ['follower_1:pose:=/odom_bridge/follower_1']
+    info = team_info(1, 'default', [], ['follower_1'], [1.0], [0.0], 'realtime', False, 1.0,
+                     team_topics(['follower_1'], remaps, simulator=False), remaps)
+    writer = BagWriter(path, info)
+    types, store, msgtype = writer.typestore.types, writer.typestore, 'nav_msgs/msg/Odometry'
+    writer.add('/odom_bridge/follower_1', msgtype, {'reliable': False, 'depth': 5})
+    for ns, (x, y, yaw) in zip(stamps_ns, poses):
+        q = yaw_to_quaternion(yaw)
+        pose = types['geometry_msgs/msg/Pose'](
+            position=types['geometry_msgs/msg/Point'](x=x, y=y, z=0.0),
+            orientation=types['geometry_msgs/msg/Quaternion'](*(float(c) for c in q)))
+        zero = types['geometry_msgs/msg/Vector3'](x=0.0, y=0.0, z=0.0)
+        msg = types[msgtype](
+            header=types['std_msgs/msg/Header'](
+                stamp=types['builtin_interfaces/msg/Time'](sec=ns // 10 ** 9,
+                                                           nanosec=ns % 10 ** 9),
+                frame_id='world'), child_frame_id='base_link',
+            pose=types['geometry_msgs/msg/PoseWithCovariance'](pose=pose,
+                                                               covariance=np.zeros(36)),
+            twist=types['geometry_msgs/msg/TwistWithCovariance'](
+                twist=types['geometry_msgs/msg/Twist'](linear=zero, angular=zero),
+                covariance=np.zeros(36)))
+        writer.write('/odom_bridge/follower_1', ns, store.serialize_cdr(msg, msgtype))
+    writer.close()
+
+
+def test_a_remapped_odometry_pose_source_is_read_from_the_bag(tmp_path):
+    from wmr_formation_ros.bag import read_series, read_tracks
+    stamps = [10 ** 18 + k * 20_000_000 for k in range(5)]
+    poses = [(0.1 * k, -0.2 * k, 0.05 * k) for k in range(5)]
+    _odometry_bag(tmp_path / 'bag', stamps, poses)
+    series, _info = read_series(tmp_path / 'bag')
+    assert series['stamp_ns'].tolist() == stamps
+    assert np.allclose(series['pose_measured'][:, 0], poses, atol=1e-12)
+    track = read_tracks([tmp_path / 'bag'])['tracks']['follower_1']
+    assert track['topics']['pose'] == '/odom_bridge/follower_1'
+    assert np.allclose(track['pose'], poses, atol=1e-12)

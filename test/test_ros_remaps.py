@@ -160,3 +160,23 @@ def test_metrics_plot_parity_and_identify_read_the_remapped_bag(lab_run, tmp_pat
         assert track['topics'] == {'pose': POSE.format(robot=robot),
                                    'wheel_voltages': COMMANDS.format(robot=robot)}
         assert len(track['pose']) > 200 and len(track['u']) > 200
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(60)
+def test_the_recorder_subscribes_the_real_names_with_the_pose_sources_type(ros_env):
+    from wmr_formation_ros.remaps import team_topics
+    from wmr_formation_ros.ros.monitor import Monitor
+    topics = team_topics(ROBOTS, ['follower_1:pose:=/odom/follower_1',
+                                  'follower_2:wheel_voltages:=base/commands'], simulator=False)
+    monitor = Monitor(int(ros_env['ROS_DOMAIN_ID']), ROBOTS, False, progress=False,
+                      topics=topics, pose_types={'follower_1': 'nav_msgs/msg/Odometry'})
+    try:
+        assert monitor.topics['/odom/follower_1'].msgtype == 'nav_msgs/msg/Odometry'
+        assert monitor.topics['/follower_2/pose'].msgtype == 'geometry_msgs/msg/PoseStamped'
+        assert '/follower_1/pose' not in monitor.topics
+        assert sorted(monitor.followers_publishing()) == [
+            '/follower_1/controller_state', '/follower_1/wheel_voltages',
+            '/follower_2/base/commands', '/follower_2/controller_state']
+    finally:
+        monitor.close()

@@ -148,6 +148,12 @@ def _yaw(q):
     return float(quaternion_to_yaw([q.x, q.y, q.z, q.w]))
 
 
+def _pose(msg):
+    """Return the ``Pose`` of a PoseStamped, an Odometry or a PoseWithCovarianceStamped."""
+    pose = msg.pose
+    return pose.pose if hasattr(pose, 'pose') else pose
+
+
 def _held(src_ns, values, query_ns, width):
     idx = hold_index(src_ns, query_ns)
     out = np.full((len(query_ns), width), np.nan)
@@ -188,7 +194,7 @@ def read_series(path):
     def samples(robot):
         rows = []
         for recv, msg in msgs.get(names[robot][source], []):
-            pose = msg.pose.pose if source == 'ground_truth' else msg.pose
+            pose = _pose(msg)
             v = ([msg.twist.twist.linear.x, msg.twist.twist.angular.z]
                  if source == 'ground_truth' else [np.nan, np.nan])
             rows.append((_ns(msg.header.stamp), recv,
@@ -211,8 +217,8 @@ def read_series(path):
         src = [r[0] for r in rows]
         pose[:, i] = _held(src, [r[2] for r in rows], stamps, 3)
         v[:, i] = _held(src, [r[3] for r in rows], stamps, 2)
-        measured_rows = [(_ns(m.header.stamp), [m.pose.position.x, m.pose.position.y,
-                                                _yaw(m.pose.orientation)])
+        measured_rows = [(_ns(m.header.stamp), [_pose(m).position.x, _pose(m).position.y,
+                                                _yaw(_pose(m).orientation)])
                          for _r, m in msgs.get(names[robot]['pose'], [])]
         measured_rows.sort(key=lambda r: r[0])
         measured[:, i] = _held([r[0] for r in measured_rows], [r[1] for r in measured_rows],
@@ -349,7 +355,7 @@ def read_tracks(paths, robots=None, pose_topics=None, voltage_topics=None, sourc
     for robot, names in wanted.items():
         rows = []
         for recv, msg in msgs.get(names[source], []):
-            pose = msg.pose.pose if source == 'ground_truth' else msg.pose
+            pose = _pose(msg)
             rows.append((_ns(msg.header.stamp), recv,
                          [pose.position.x, pose.position.y, _yaw(pose.orientation)]))
         rows.sort(key=lambda r: (r[0], r[1]))

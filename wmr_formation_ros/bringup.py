@@ -181,6 +181,11 @@ class Team:
         """Follower names."""
         return self.scenario.robots
 
+    def pose_types(self):
+        """``{robot: pose_type}`` of the followers whose parameter files set one."""
+        return {r: self.scenario.follower_params(r)['pose_type'] for r in self.robots
+                if 'pose_type' in self.scenario.follower_params(r)}
+
     def formation(self):
         """``(rho, theta)`` (N,) of the followers."""
         return self.scenario.formation()
@@ -280,7 +285,7 @@ def run_team(options, team, env, network, bag=None, stream=sys.stdout):
     try:
         monitor = Monitor(domain_id, robots, options.simulator, bag,
                           options.progress, states=team.states_dir is None,
-                          topics=team.topics)
+                          topics=team.topics, pose_types=team.pose_types())
         # Start order closes the recorder's start-up races.  The lockstep simulator
         # steps only once a /clock listener exists, and the only one is the leader
         # (the followers do not use sim time): the simulator and the followers start

@@ -71,11 +71,15 @@ class Monitor:
         (:func:`wmr_formation_ros.remaps.team_topics`): where the followers' remaps put
         their topics; subscribed and recorded under the real names.  Default: the
         contract names.
+    pose_types : dict, optional
+        ``{robot: message type}`` of a follower whose ``pose_type`` is not
+        ``geometry_msgs/msg/PoseStamped`` (an Odometry or PoseWithCovarianceStamped pose
+        source): its pose topic is subscribed and recorded with that type.
 
     """
 
     def __init__(self, domain_id, robots, simulator, bag=None, progress=True, states=True,
-                 topics=None):
+                 topics=None, pose_types=None):
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.serialization import deserialize_message
@@ -116,6 +120,11 @@ class Monitor:
                                      key=lambda kv: kv[0] != contract.WHEEL_VOLTAGES.name):
                 topics[name] = contract.BY_NAME[leaf]
                 self.owner[name] = robot
+            msgtype = (pose_types or {}).get(robot, contract.POSE.msgtype)
+            if msgtype != contract.POSE.msgtype:   # same name and QoS, the source's type
+                pose = contract.POSE
+                topics[self.names[robot][pose.name]] = contract.Topic(pose.name, msgtype,
+                                                                      pose.qos)
         for topic in (contract.REFERENCE, contract.CLOCK, contract.DIAGNOSTICS):
             topics[topic.name] = topic
         self.topics = topics
