@@ -159,7 +159,9 @@ def test_safety_parameters_are_bounded_and_locked_while_armed(disarmed):
             ('pose_timeout', 1.0, 'cannot change while armed'),
             ('max_future_stamp', 0.5, 'cannot change while armed'),
             ('arm_ramp_time', 5.0, 'cannot change while armed'),
-            ('voltage_limit', 30.0, 'voltage_limit')):
+            ('voltage_limit', 30.0, 'voltage_limit'),
+            ('proposed.delta', 0.05, 'allow_live_gain_changes'),   # gains: issue #19
+            ('robot.m_c', 9.0, 'allow_live_gain_changes')):
         result = d.set_parameter(name, value)
         assert not result.successful, name
         assert reason in result.reason, (name, result.reason)
@@ -170,6 +172,32 @@ def test_safety_parameters_are_bounded_and_locked_while_armed(disarmed):
     assert d.set_parameter('pose_timeout', 1.0).successful     # disarmed: allowed
     assert not d.set_parameter('pose_timeout', 2.5).successful  # still bounded
     assert d.set_parameter('voltage_limit', 24.0).successful
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(120)
+def test_a_short_failsafe_resumes_with_the_ramp_a_long_one_disarms(disarmed):
+    _proc, d = disarmed
+    d.arm()
+    d.steps(80)   # past the ramp of arming (1 s)
+    d.probe.spin_for(0.8)   # no input: pose time-out after 0.5 s, 0.3 s of fail-safe
+    first = len(d.states)
+    d.steps(60)
+    rows = np.array(d.states[first:])
+    controlled = rows[rows[:, INDEX['failsafe']] == 0.0]
+    assert len(controlled) > 30   # it resumed by itself (issue #19: within resume_window)
+    t = controlled[:, INDEX['t']] - controlled[0, INDEX['t']]
+    u = np.abs(controlled[:, [INDEX['u_r'], INDEX['u_l']]]).max(axis=1)
+    # the ramp again (1 mV: stamps in float seconds near 1.8e9 s carry ~0.2 us)
+    assert np.all(u <= LIMIT * np.minimum(t / RAMP, 1.0) + 1e-3)
+    assert u[0] == 0.0 and u.max() > 0.1
+    d.probe.spin_for(2.0)   # 1.5 s of fail-safe > resume_window (1 s): disarmed
+    count = len(d.voltages)
+    d.steps(30)
+    assert len(d.voltages) > count and not np.any(d.voltages[count:])
+    d.probe.spin_until(lambda: 'resume_window' in d.diagnostics[-1].message, 10,
+                       'disarmed after the long fail-safe')
+    assert d.state()['armed'] == 'false'
 
 
 @pytest.mark.ros

@@ -50,7 +50,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from .. import contract
 from ..core.controllers import build_controller
 from ..core.timing import to_s
-from ..diagnostics import (failsafe_state, pack_state, status_name, unpack_state, WARN,
+from ..diagnostics import (failsafe_state, INDEX, pack_state, status_name, unpack_state, WARN,
                            write_state_record)
 from ..ros import qos
 from ..ros import validation as check
@@ -418,6 +418,7 @@ class FollowerController(FormationNode):
         u = check.clamp_voltages(out.u[0], c.voltage_limit * d.authority)
         self._publish_voltages(u, d.stamp_ns)
         row = pack_state(to_s(d.stamp_ns), out)
+        row[INDEX['u_r']], row[INDEX['u_l']] = u   # what was sent (the ramp applied)
         self.last_values = unpack_state(row)
         self._publish_state(row)
         self.sup.controlled(out.u_commanded[0], c.voltage_limit)
