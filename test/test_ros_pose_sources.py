@@ -162,7 +162,13 @@ def test_a_mocap_frame_that_is_not_world_frame_is_explained(team):
     explained = [m for m in messages if "pose frame 'mocap' is not 'world'" in m]
     assert explained, messages
     assert 'world_frame:=mocap' in explained[-1]   # what to do about it
-    assert _moves(team.run(1.0)['follower_4'])   # and back in the world frame
+    # 1.5 s of fail-safe is longer than resume_window (1 s, issue #19): disarmed, it
+    # moves again only once armed (back in the world frame)
+    assert not _moves(team.run(0.5)['follower_4'])
+    from std_srvs.srv import Trigger
+    arm = team.probe.node.create_client(Trigger, '/follower_4/follower_controller/arm')
+    assert team.probe.call(arm, Trigger.Request(), resend=1.0).success
+    assert _moves(team.run(1.0)['follower_4'])
 
 
 @pytest.mark.ros
