@@ -131,3 +131,13 @@ def test_run_refuses_bad_parts_and_remaps_in_one_line(tmp_path, args, message):
                           capture_output=True, text=True, timeout=60, cwd=ROOT)
     assert proc.returncode == 2 and message in proc.stderr, proc.stderr
     assert 'Traceback' not in proc.stderr
+
+
+def test_a_lab_file_on_hardware_brings_the_team_guard_with_the_remaps():
+    lab = str(Path(__file__).resolve().parents[1] / 'config' / 'lab_example.yaml')
+    specs = team_specs(lab, simulator=False, remaps=['robot_1:pose:=/mocap/r1/pose'])
+    guard = [s for s in specs if s.executable == 'team_guard']
+    assert len(guard) == 1 and guard[0].remaps == (('/robot_1/pose', '/mocap/r1/pose'),)
+    assert not any(s.executable == 'team_guard' for s in team_specs(lab, simulator=True))
+    assert not any(s.executable == 'team_guard' for s in team_specs('1', simulator=False))
+    assert [s.executable for s in select_parts(specs, ['guard'], ['robot_1'])] == ['team_guard']

@@ -23,8 +23,11 @@ RUN_S = 16.0   # s of wall clock the bringup runs once the leader is up
 TRACKING_TOL = 0.05   # m on the rms error norm: two real-time runs differ by their jitter
 # On robots the followers start disarmed and re-approach their slot after arming at
 # reapproach_speed (issue #14): a lab that starts 3-4 m away raises it to keep the run short
+# An arena makes it a lab file for the bringup: the team_guard runs too (issue #19),
+# starts with the team stop latched and is released before the followers are armed
 TWO_ROBOTS = {'/**': {'ros__parameters': {'robots': ['follower_1', 'follower_2'],
-                                          'reapproach_speed': 3.0, 'arm_ramp_time': 0.5}}}
+                                          'reapproach_speed': 3.0, 'arm_ramp_time': 0.5,
+                                          'arena': {'x': [-40.0, 40.0], 'y': [-40.0, 40.0]}}}}
 
 
 def two_robot_file(tmp_path):
@@ -72,6 +75,7 @@ def run_team(tmp_path, *plant_args):
         plant_code = stop_plant(plant)
         release_domain(domain)
     assert run.returncode == 0, run.stdout + run.stderr
+    assert 'team_guard: team released' in run.stdout, run.stdout
     assert plant_code == 0, record.with_suffix('.log').read_text()
     ext = dict(np.load(record))
     scenario = Scenario.load(1, extra=[team])

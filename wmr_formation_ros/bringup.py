@@ -45,9 +45,9 @@ from .network import network_env
 from .processes import node_command, NodeProcess, stop_processes
 from .remaps import team_topics
 from .results import format_summary, save_run
-from .team import load, RECORDER, replicated_file, select_parts, team_specs, VISUALIZER
+from .team import GUARD, load, RECORDER, replicated_file, select_parts, team_specs, VISUALIZER
 
-VARIANTS = ('paper', 'default')
+VARIANTS = ('paper', 'corrected', 'default')   # core.config.VARIANTS
 EXECUTORS = ('events', 'single')
 
 
@@ -299,7 +299,12 @@ def run_team(options, team, env, network, bag=None, stream=sys.stdout):
         children += [_start(spec, env, log_dir) for spec in last]
         _wait_for(monitor, children, [contract.REFERENCE.name], stop)
         if not options.simulator and options.arm:
-            from .ros.team_arming import arm_team
+            from .ros.team_arming import arm_team, release_team
+            if any(s.executable == GUARD for s in team.specs):
+                # the guard starts with the team stop latched (issue #19)
+                answer = release_team(monitor.node, monitor.spin, options.arm_timeout,
+                                      lambda: bool(stop['count']))
+                print(f'team_guard: {answer}', file=stream, flush=True)
             print(f'arming {robots} once every follower is ready (~/arm)', file=stream,
                   flush=True)
             arm_team(monitor.node, robots, monitor.spin, options.arm_timeout,

@@ -3,8 +3,8 @@ Command line of wmr_formation_ros: offline tools, the ROS 2 team and its operato
 
 ``simulate`` runs one scenario with one controller and writes ``metrics.json``,
 ``series.npz`` and the Fig. 5-style figure; ``reproduce`` runs the three scenarios
-with both controllers in the ``paper`` and ``default`` variants and writes our
-numbers beside the paper's Table II; ``bench`` measures the simulator's speed.
+with both controllers in the ``paper``, ``corrected`` and ``default`` variants and
+writes our numbers beside the paper's Table II; ``bench`` measures the simulator's speed.
 ``run`` brings the team up over ROS 2 (:mod:`wmr_formation_ros.bringup`); ``plot``
 and ``metrics`` read a rosbag2 recording or a result directory
 (:mod:`wmr_formation_ros.bag`).
@@ -166,7 +166,7 @@ def run_one(scenario, controller, variant, output, duration=None, seed=None, con
     controller : str
         ``proposed`` or ``comparison``.
     variant : str
-        ``paper`` or ``default``.
+        ``paper``, ``corrected`` or ``default`` (:data:`.core.config.VARIANTS`).
     output : path
         Result directory (``metrics.json``, ``series.npz``, ``fig5.png``).
     duration : float, optional
@@ -246,7 +246,7 @@ def _cell(value, digits=4):
 
 
 def reproduction_table(results):
-    """Markdown table: the paper's Table II beside our ``paper`` and ``default`` runs."""
+    """Markdown table: the paper's Table II beside our runs of every variant."""
     lines = ['| index | controller | source | scenario 1 | scenario 2 | scenario 3 |',
              '|---|---|---|---|---|---|']
     units = {'rms_e1': 'm', 'rms_e2': 'm', 'rms_u1': 'V', 'rms_u2': 'V'}
@@ -426,7 +426,7 @@ def build_parser():
     p.add_argument('--no-figures', action='store_true')
     p.add_argument('--output', required=True, help='result directory')
     p.set_defaults(func=cmd_simulate)
-    p = sub.add_parser('reproduce', help='Table II: 3 scenarios x 2 controllers x 2 variants')
+    p = sub.add_parser('reproduce', help='Table II: 3 scenarios x 2 controllers x 3 variants')
     p.add_argument('--output', required=True)
     p.add_argument('--jobs', type=positive_int, default=2)
     p.add_argument('--no-figures', action='store_true')
@@ -451,10 +451,13 @@ def build_parser():
     mode.add_argument('--realtime', dest='lockstep', action='store_false',
                       help='wall-clock simulation')
     p.add_argument('--no-simulator', action='store_true',
-                   help='hardware: start only the leader and the followers (real time)')
+                   help='hardware: start only the leader, the followers and, with a lab '
+                   'file (an arena), the team_guard (real time)')
     p.add_argument('--record', metavar='DIR', help='write a rosbag2 (MCAP) bag to DIR')
     p.add_argument('--output', default='results/run', help='result directory')
-    p.add_argument('--domain-id', type=int, help='ROS_DOMAIN_ID (default: a free one)')
+    p.add_argument('--domain-id', type=int,
+                   help='ROS_DOMAIN_ID (default: a free one in 1..101 with the simulator; '
+                   'with --no-simulator $ROS_DOMAIN_ID, else 0)')
     p.add_argument('--visualize', action='store_true',
                    help='also start formation_visualizer (/formation/markers)')
     p.add_argument('--no-progress', action='store_true')
@@ -468,7 +471,8 @@ def build_parser():
                    '$WMR_FORMATION_EXECUTOR)')
     p.add_argument('--only', metavar='PARTS',
                    help='start only these comma-separated parts of the team: simulator, '
-                        'leader, recorder, visualizer, robot names (docs/multi_machine.md)')
+                        'leader, guard, recorder, visualizer, robot names '
+                        '(docs/multi_machine.md)')
     p.add_argument('--remap', action='append', default=[], metavar='ROBOT:FROM:=TO',
                    help='remap one topic of one follower, e.g. '
                         'follower_1:pose:=/vrpn_mocap/robot1/pose (repeatable)')

@@ -25,6 +25,9 @@ scenario ``1``/``2``/``3``, a scenario name or a scenario parameter file, in the
 * ``remaps`` (:func:`parse_remap`, e.g. ``follower_1:pose:=/vrpn_mocap/robot1/pose``)
   remap one topic of one follower (in a ``follower_team`` process: of that node only);
   the visualizer gets the same topics (:mod:`wmr_formation_ros.remaps`);
+* hardware with an arena (a lab file, docs/lab_file.md): also the ``team_guard``
+  (issue #19), which starts with the team stop latched; the bringup releases it
+  (``/team/release``) before it arms the followers;
 * :func:`select_parts` keeps a subset of the team (``--only leader,recorder``,
   ``--only follower_2``) with exactly the parameters of the whole team, so that the
   parts started on several computers agree (docs/multi_machine.md).
@@ -34,7 +37,7 @@ from dataclasses import dataclass, field
 import json
 
 from . import contract
-from .core.config import scenario_files
+from .core.config import scenario_files, WILDCARD
 from .core.simulation import Scenario
 from .processes import node_command, PACKAGE
 from .remaps import observer_remaps, parse_remap, Remap, team_topics
@@ -126,7 +129,9 @@ def parse_bool(text):
 
 
 # parts of a team that --only names besides the robots
-PARTS = {'simulator': 'plant_simulator', 'leader': 'virtual_leader', 'visualizer': VISUALIZER}
+GUARD = 'team_guard'
+PARTS = {'simulator': 'plant_simulator', 'leader': 'virtual_leader', 'visualizer': VISUALIZER,
+         'guard': GUARD}
 RECORDER = 'recorder'   # the bringup's own node (progress, bag, results, team arming)
 
 
@@ -205,7 +210,7 @@ def replicated_file(config, n_robots, path, variant='default', extra=()):
 
 def team_specs(config, variant='default', simulator=True, lockstep=False, duration=None,
                record_path=None, extra=(), visualizer=False, wait_for_start=False,
-               followers_per_process=1, remaps=(), state_record_dir=None):
+               followers_per_process=1, remaps=(), state_record_dir=None, guard=None):
     """
     Return the ordered :class:`ProcessSpec` list of a team.
 
@@ -237,11 +242,15 @@ def team_specs(config, variant='default', simulator=True, lockstep=False, durati
     state_record_dir : path, optional
         The followers write their controller-state rows there at exit
         (``state_record_dir`` parameter: ``<robot>.npy``).
+    guard : bool, optional
+        Start the ``team_guard`` (issue #19: geometry, follower silence, the team stop
+        latch); default: on hardware when the configuration has an arena (a lab file),
+        never with the simulator unless asked.
 
     Returns
     -------
     list of ProcessSpec
-        Simulator first, then the leader, the followers, the visualizer.
+        Simulator first, then the leader, the followers, the guard, the visualizer.
 
     Raises
     ------
@@ -293,6 +302,11 @@ def team_specs(config, variant='default', simulator=True, lockstep=False, durati
             specs.append(ProcessSpec(TEAM, f'{TEAM}_{j // per + 1}', '', files,
                                      follower_params, tuple(group) + tuple(
                                          r.argument() for r in remaps if r.robot in group)))
+    if guard is None:
+        guard = not simulator and 'arena.x' in scenario.merged.get(WILDCARD, {})
+    if guard:   # it watches the poses and commands where the followers' remaps put them
+        specs.append(ProcessSpec(GUARD, GUARD, '', files, (), remaps=observer_remaps(
+            topics, (contract.POSE.name, contract.WHEEL_VOLTAGES.name))))
     if visualizer:
         rho, theta = scenario.formation()
         source = contract.pose_source(simulator)

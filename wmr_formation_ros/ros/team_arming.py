@@ -103,3 +103,26 @@ def call_trigger(node, service, spin, timeout, stop=lambda: False, resend=RESEND
         return result.message
     finally:
         node.destroy_client(client)
+
+
+def release_team(node, spin, timeout, stop=lambda: False):
+    """
+    Release the team stop: call ``/team/release`` until the guard accepts it.
+
+    The ``team_guard`` starts with the stop latched and refuses the release while a
+    violation persists (a robot without a pose yet, out of the arena, ...); the call is
+    repeated every :data:`RETRY_S` s.  Returns the guard's answer; RuntimeError with
+    its last reason after ``timeout`` s or on ``stop()``.
+    """
+    from .. import contract
+    deadline = time.monotonic() + float(timeout)
+    while True:
+        left = deadline - time.monotonic()
+        try:
+            return call_trigger(node, contract.TEAM_RELEASE_SERVICE, spin, max(left, 0.1),
+                                stop)
+        except RuntimeError as exc:
+            if stop() or time.monotonic() + RETRY_S > deadline:
+                raise RuntimeError(f'team stop not released after {timeout:g} s: {exc}') \
+                    from None
+            spin(RETRY_S)
