@@ -14,7 +14,9 @@ would without the ``ros2`` CLI.
 Each phase arms the team, starts the leader, lets it drive 2.5 s, injects one fault
 and holds 1.5 s:
 
-team_stop   ``wmr-formation stop``;
+disarm_one  follower_1's ``~/disarm``: the leader pauses (a stopped robot is an obstacle);
+team_stop   ``/team/stop`` (the one service; a lab's e-stop node would call it);
+cli_stop    ``wmr-formation stop`` (a fresh process: its discovery time is printed);
 heartbeat   the test stops its heartbeat (the guard's heartbeat_timeout is 0.5 s);
 violation   a pose of follower_1 at z = 1 m (a lifted or swapped rigid body; the
             follower ignores z, the guard does not);
@@ -178,6 +180,12 @@ def team(tmp_path_factory):
 
             stop_client = node.create_client(Trigger, contract.TEAM_STOP_SERVICE)
 
+            disarm_client = node.create_client(Trigger, '/follower_1/follower_controller/disarm')
+
+            def disarm_one():   # one robot stops: the leader must not drive on
+                answer = probe.call(disarm_client, Trigger.Request(), resend=1.0)
+                assert answer.success, answer.message
+
             def team_stop():   # the one service (a lab's e-stop node calls it)
                 answer = probe.call(stop_client, Trigger.Request(), resend=1.0)
                 assert answer.success, answer.message
@@ -222,7 +230,8 @@ def team(tmp_path_factory):
                 spin(3.0)   # up again: its reference is back, the followers stay disarmed
                 return {'killed': killed}
 
-            for name, inject in (('team_stop', team_stop), ('cli_stop', cli_stop),
+            for name, inject in (('disarm_one', disarm_one), ('team_stop', team_stop),
+                                 ('cli_stop', cli_stop),
                                  ('heartbeat', heartbeat_loss),
                                  ('violation', violation), ('crash', crash),
                                  ('leader', leader_restart)):
@@ -279,6 +288,19 @@ def _assert_stays_stopped(team, phase, stop):
         assert 'armed=false' in line, line
     code, out = phase['start_refused']
     assert code != 0 and 'team stop is active' in out, out
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(400)
+def test_the_leader_pauses_when_one_follower_stops(team):
+    phase = team.phases['disarm_one']
+    leader = next(line for line in phase['status'].splitlines()
+                  if line.startswith('virtual_leader'))
+    assert 'paused' in leader and 'follower_1 stopped' in leader, leader
+    assert 'paused: follower_1 stopped' in team.logs['leader']
+    late = [u for ts, u in team.motor['follower_1']
+            if phase['t_inject'] + ZERO_BOUND < ts <= phase['t_inject'] + HOLD]
+    assert late and not any(np.any(u) for u in late)
 
 
 @pytest.mark.ros
