@@ -89,7 +89,9 @@ def test_hardware_doc_qos_table_is_the_contract():
             for line in table.splitlines() if line.startswith('| `')]
     topics = {'/leader/reference': contract.REFERENCE, '/<r>/pose': contract.POSE,
               '/<r>/wheel_voltages': contract.WHEEL_VOLTAGES, '/clock': contract.CLOCK,
-              '/diagnostics': contract.DIAGNOSTICS, '/<r>/ground_truth': contract.GROUND_TRUTH}
+              '/diagnostics': contract.DIAGNOSTICS, '/<r>/ground_truth': contract.GROUND_TRUTH,
+              '/<r>/wheel_voltages_stamped': contract.WHEEL_VOLTAGES_STAMPED,
+              '/team/estop': contract.TEAM_ESTOP, '/team/heartbeat': contract.TEAM_HEARTBEAT}
     assert sorted(row[0].strip('`') for row in rows) == sorted(topics)
     for name, _by, offered, _readers, realtime, lockstep in rows:
         topic = topics[name.strip('`')]
