@@ -5,9 +5,12 @@ Launch a formation team (thin wrapper over :mod:`wmr_formation_ros.team`).
 simulator:=true lockstep:=false visualizer:=true`` starts exactly the processes that
 ``wmr-formation run`` starts (same specs, through ``team.launch_node_kwargs``);
 ``duration`` (s, simulator only) defaults to the scenario's ``T_f``; ``only`` keeps a
-comma-separated subset of the team (``leader``, ``simulator``, ``visualizer``, robot
-names) and ``remap`` takes ``;``-separated per-robot remaps
-``follower_1:pose:=/vrpn_mocap/robot1/pose`` (docs/multi_machine.md).
+comma-separated subset of the team (``leader``, ``simulator``, ``guard``, ``visualizer``,
+robot names) and ``remap`` takes ``;``-separated per-robot remaps
+``follower_1:pose:=/vrpn_mocap/robot1/pose`` (docs/multi_machine.md).  With
+``simulator:=false`` and a lab file (``config:=my_lab.yaml``, it has an arena) the
+``team_guard`` starts too, with the team stop latched: ``wmr-formation arm`` releases it
+and arms the followers, ``wmr-formation start`` starts the leader (docs/hardware.md).
 """
 
 from launch import LaunchDescription
@@ -26,8 +29,8 @@ ARGUMENTS = (
     ('lockstep', 'false', 'true: the simulator steps the team through /clock'),
     ('visualizer', 'false', 'true: also formation_visualizer (/formation/markers)'),
     ('duration', '', 's of simulated time; empty = the scenario length'),
-    ('only', '', 'comma-separated parts to start (leader, simulator, visualizer, robots); '
-     'empty = all'),
+    ('only', '', 'comma-separated parts to start (leader, simulator, guard, visualizer, '
+     'robots); empty = all'),
     ('remap', '', "';'-separated per-robot remaps ROBOT:FROM:=TO"),
 )
 
