@@ -293,3 +293,22 @@ def test_the_parameter_table_of_hardware_md_is_the_nodes_declaration():
             assert f'{high:g}' in rows[name][2], name
         else:
             assert str(spec.default).replace("'", '') in default.replace("'", ''), name
+
+
+def test_a_zero_command_stops_at_once_whatever_its_stamp():
+    g, c = make(), Clock()
+    for _ in range(20):   # up to 24 V under the slew limit
+        c.advance(20 * MS)
+        send(g, c, [24.0, 24.0])
+    c.advance(20 * MS)
+    assert send(g, c, [24.0, 24.0]).u.tolist() == [24.0, 24.0]
+    last_stamp = g.last_stamp_ns
+    c.advance(MS)
+    # a disarm's zero stamped 0.5 s in the past (stale) and before the last command
+    out = send(g, c, [0.0, 0.0], age_ns=500 * MS)
+    assert out is not None and out.u.tolist() == [0.0, 0.0]   # not 8 V/period ramped
+    assert g.last_stamp_ns == last_stamp   # the order of the stamps is untouched
+    c.advance(20 * MS)
+    out = send(g, c, [2.0, 2.0], age_ns=10 * MS)   # the next pose's command, pose-stamped
+    assert out is not None and out.u.tolist() == [2.0, 2.0]
+    assert send(g, c, [1.0, 1.0], age_ns=500 * MS) is None   # a stale drive is still refused

@@ -106,8 +106,7 @@ def team(tmp_path_factory):
     for robot in ROBOTS:
         t.follower(robot)
         t.start(f'guard_{robot}', 'command_guard',
-                ['-r', f'__ns:=/{robot}', '-p', f'command_timeout:={COMMAND_TIMEOUT}',
-                 '-p', 'slew_rate:=2000.0'])
+                ['-r', f'__ns:=/{robot}', '-p', f'command_timeout:={COMMAND_TIMEOUT}'])
     t.start('team_guard', 'team_guard', t.files)
     t.leader()
     phases = {}

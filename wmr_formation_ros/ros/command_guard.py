@@ -24,6 +24,11 @@ with a :class:`Output` (``None`` = publish nothing) and the guard's rules are:
 * **slew limit**: between two outputs the voltage moves by at most ``slew_rate`` V/s
   times the steady time between them (towards the newest accepted command, which the
   ticks keep approaching);
+* **a zero command is a stop** (issue #19: every stop path ends at zero within two
+  control periods): applied at once, not slew-limited, and never refused for its stamp
+  (stale, out of order or future: a late stop is still a stop); it does not advance
+  the order of the stamps, because a follower stamps the zeros of its watchdog and of a
+  disarm with its own clock rather than with a pose's stamp;
 * **time-out**: once no command was accepted for ``command_timeout`` (steady clock,
   the time the command *arrived*), the output is **zero at once** -- not ramped down
   under the slew limit: a silent sender may be crashed or cut off, and a ramp would
@@ -241,7 +246,11 @@ class CommandGuard:
 
         """
         problem = check_command(values, names, self.joint_names, position, velocity)
-        if problem is None and stamp_ns is not None:
+        # a well-formed zero command is a stop: never refused for its stamp, never
+        # slew-limited, and it does not move the order of the stamps (a follower stamps
+        # the zeros of its watchdog and of a disarm with its clock, not a pose's stamp)
+        stop = problem is None and not np.any(np.asarray(values, dtype=float))
+        if problem is None and stamp_ns is not None and not stop:
             problem = self._stamp_problem(int(stamp_ns), int(now_ns))
         if problem is not None:
             return self.reject(problem[0], problem[1], steady_ns)
@@ -253,9 +262,14 @@ class CommandGuard:
                               'them under the slew limit'))
         self.counts['accepted'] += 1
         self.last_accepted_ns = int(steady_ns)
-        if stamp_ns is not None:
+        if stamp_ns is not None and not stop:
             self.last_stamp_ns = int(stamp_ns)
             self.last_age_ns = int(now_ns) - int(stamp_ns)
+        if stop:
+            self.target = np.zeros(2)
+            self._zero(steady_ns)
+            self._set_state(GuardState.PASSING)
+            return Output(self.output.copy(), False, False)
         u = np.asarray(values, dtype=float)
         limit = self.limits.voltage_limit
         self.target = np.clip(u, -limit, limit)
