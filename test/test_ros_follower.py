@@ -96,10 +96,10 @@ class Harness:
         return self.send_pose(msg)
 
 
-def _start_follower(ros_env, tmp_path):
+def _start_follower(ros_env, tmp_path, *extra):
     """Start the follower under test (Scenario 1, default variant, no watchdog)."""
     return start_node('follower_controller',
-                      ['-r', f'__ns:=/{ROBOT}', *params_files(1), *NO_WATCHDOG],
+                      ['-r', f'__ns:=/{ROBOT}', *params_files(1), *NO_WATCHDOG, *extra],
                       ros_env, tmp_path)
 
 
@@ -119,19 +119,24 @@ def test_follower_matches_core_and_rejects_bad_input(ros_env, tmp_path):
             h = Harness(probe)
             last = _run_steps(h, 12)
             assert np.abs(last).max() > 0.1   # a non-trivial command
-            stamp = T0_NS + h.k * STEP_NS
-            nan_pose = pose_to_msg(np.array([np.nan, 0.0, 0.0]), stamp, 'world')
-            np.testing.assert_array_equal(h.bad_step(nan_pose), [0.0, 0.0])
-            _run_steps(h, 3)
-            wrong_frame = pose_to_msg(h.scripted_pose(h.k), T0_NS + h.k * STEP_NS, 'odom')
-            np.testing.assert_array_equal(h.bad_step(wrong_frame), [0.0, 0.0])
-            _run_steps(h, 3)
             stale = pose_to_msg(h.scripted_pose(h.k), h.prev, 'world')   # repeated stamp
             count = len(h.received)
             h.pose_pub.publish(stale)
             probe.spin_for(0.3)
             assert len(h.received) == count   # dropped: no answer, no zero volts (issue #13)
-            _run_steps(h, 3)   # state untouched by the rejected and dropped poses
+            _run_steps(h, 3)   # state untouched by the dropped pose
+            stamp = T0_NS + h.k * STEP_NS
+            nan_pose = pose_to_msg(np.array([np.nan, 0.0, 0.0]), stamp, 'world')
+            np.testing.assert_array_equal(h.bad_step(nan_pose), [0.0, 0.0])
+            wrong_frame = pose_to_msg(h.scripted_pose(h.k), T0_NS + h.k * STEP_NS, 'odom')
+            np.testing.assert_array_equal(h.bad_step(wrong_frame), [0.0, 0.0])
+            # a short fail-safe resumes by itself, with the voltage ramp and the
+            # re-approach (issue #19, unit-tested in test_follower_resume.py): controlled
+            # again, no longer the plain core law at once
+            for _ in range(3):
+                got, _want = h.good_step()
+                assert np.all(np.isfinite(got)) and np.abs(got).max() <= 24.0
+            assert np.abs(got).max() > 0.0
             count = len(h.received)
             proc.send_signal(signal.SIGINT)
             assert proc.wait(10) == 0, output_of(proc)
@@ -154,7 +159,8 @@ def _param(name, value):
 @pytest.mark.ros
 @pytest.mark.timeout(90)
 def test_runtime_parameters(ros_env, tmp_path):
-    proc = _start_follower(ros_env, tmp_path)
+    # gains change while armed only with allow_live_gain_changes (issue #19)
+    proc = _start_follower(ros_env, tmp_path, '-p', 'allow_live_gain_changes:=true')
     try:
         with ProbeNode(ros_env) as probe:
             h = Harness(probe)

@@ -125,10 +125,12 @@ def assert_failsafe(row):
 
 
 def assert_controlled(row):
-    """State row of a normally controlled step."""
+    """State row of a normally controlled step (commanded: a resume ramps from zero)."""
     assert row[INDEX['failsafe']] == 0.0
-    u = row[[INDEX['u_r'], INDEX['u_l']]]
+    u = row[[INDEX['u_r_cmd'], INDEX['u_l_cmd']]]
     assert np.all(np.isfinite(u)) and np.abs(u).max() > 1e-3
+    sent = row[[INDEX['u_r'], INDEX['u_l']]]
+    assert np.all(np.isfinite(sent)) and np.abs(sent).max() <= LIMIT
 
 
 def _set_quaternion(msg, x, y, z, w):
