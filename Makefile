@@ -1,7 +1,11 @@
 # Development tasks for wmr_formation_ros.
 #
 #   make venv   create .venv (only when requirements/setup files changed)
-#   make test   run the test suite inside .venv
+#   make test   run the test suite inside .venv (every tier)
+#   make test-fast      the unit tier: no DDS, no rclpy context, no long offline fit
+#                       (tests marked neither ros nor slow)
+#   make test-dds       the deterministic DDS tier (ros, not realtime: lockstep, step by step)
+#   make test-realtime  the real-time DDS tier (wall-clock nodes)
 #   make demo   Scenario 1 over ROS 2 (lockstep) + the offline Table II reproduction
 #   make clean  remove .venv, build artefacts and results
 
@@ -26,7 +30,7 @@ unexport ROS_LOCALHOST_ONLY
 
 PYTEST_ARGS ?=
 
-.PHONY: venv test demo clean
+.PHONY: venv test test-fast test-dds test-realtime demo clean
 
 venv: $(STAMP)
 
@@ -52,6 +56,17 @@ $(STAMP): requirements.txt setup.py setup.cfg package.xml
 test: venv
 	tmp="$$(mktemp -d)"; trap 'rm -rf "$$tmp"' EXIT; \
 	ROS_LOG_DIR="$$tmp/ros_log" "$(PYTHON)" -m pytest -q test $(PYTEST_ARGS)
+
+test-fast: venv
+	"$(PYTHON)" -m pytest -q -m "not ros and not slow" test $(PYTEST_ARGS)
+
+test-dds: venv
+	tmp="$$(mktemp -d)"; trap 'rm -rf "$$tmp"' EXIT; \
+	ROS_LOG_DIR="$$tmp/ros_log" "$(PYTHON)" -m pytest -q -m "ros and not realtime" test $(PYTEST_ARGS)
+
+test-realtime: venv
+	tmp="$$(mktemp -d)"; trap 'rm -rf "$$tmp"' EXIT; \
+	ROS_LOG_DIR="$$tmp/ros_log" "$(PYTHON)" -m pytest -q -m realtime test $(PYTEST_ARGS)
 
 # The main job: Scenario 1 over ROS 2 (simulator, leader, 4 followers as separate
 # processes, lockstep) at full length with its figure and Table II-style summary,

@@ -4,7 +4,7 @@ Shared helpers of the ROS 2 benchmarks: start a team's node processes, read /pro
 Not part of the test suite.  Every benchmark runs its processes on a free ROS
 domain with localhost discovery (as ``wmr-formation run`` does) and stops them
 with SIGINT (then SIGTERM, SIGKILL) by process group
-(:mod:`wmr_formation_ros.processes`, as the bringup).
+(:mod:`wmr_formation_ros.bringup.processes`, as the bringup).
 """
 
 import os
@@ -14,10 +14,10 @@ import re
 import tempfile
 import time
 
+from wmr_formation_ros.bringup.processes import (child_env, free_domain_id, node_command,
+                                                 NodeProcess, stop_processes)
+from wmr_formation_ros.bringup.team import replicated_file
 from wmr_formation_ros.core.config import scenario_files
-from wmr_formation_ros.processes import (child_env, free_domain_id, node_command, NodeProcess,
-                                         stop_processes)
-from wmr_formation_ros.team import replicated_file
 
 CLK_TCK = os.sysconf('SC_CLK_TCK')
 

@@ -1,5 +1,5 @@
 """
-Launch a formation team (thin wrapper over :mod:`wmr_formation_ros.team`).
+Launch a formation team (thin wrapper over :mod:`wmr_formation_ros.bringup.team`).
 
 ``ros2 launch wmr_formation_ros formation.launch.py config:=1 variant:=default
 simulator:=true lockstep:=false visualizer:=true`` starts exactly the processes that
@@ -18,8 +18,8 @@ from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from wmr_formation_ros.team import (launch_node_kwargs, load, parse_bool, select_parts,
-                                    team_specs)
+from wmr_formation_ros.bringup.team import (launch_node_kwargs, load, parse_bool, select_parts,
+                                            team_specs)
 
 ARGUMENTS = (
     ('config', '1', 'scenario 1, 2, 3, a scenario name or a scenario parameter file'),

@@ -19,7 +19,7 @@ import sys
 import tempfile
 
 import pytest
-from wmr_formation_ros.processes import child_env
+from wmr_formation_ros.bringup.processes import child_env
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
@@ -94,7 +94,7 @@ LOG_FORMAT = '[{severity}] [{time}] [{name}]: {message}'
 
 def make_ros_env(log_dir, domain_id=None, base=None):
     """
-    Build an environment for a ROS 2 subprocess (:func:`wmr_formation_ros.processes.child_env`).
+    Build an environment for a ROS 2 subprocess (:func:`.bringup.processes.child_env`).
 
     :param log_dir: directory used as ``ROS_LOG_DIR`` (created if needed)
     :param domain_id: ``ROS_DOMAIN_ID``; a fresh one when ``None``

@@ -19,7 +19,7 @@ received 4-12 ms later); a 50 Hz control loop (jittered) reads the newest receiv
 pose and publishes a voltage, which the driver receives 1-4 ms later and applies
 ``actuation_delay`` after that (zero-order hold from then on); the recorder receives
 the command within 0.5 ms of the driver.  The bag is written as ``wmr-formation run
---record`` writes it (:class:`wmr_formation_ros.bag.BagWriter`: rosbag2 MCAP, the
+--record`` writes it (:class:`wmr_formation_ros.records.bag.BagWriter`: rosbag2 MCAP, the
 contract topics and types, ``custom_data`` team info, ``/formation/config``).
 """
 
@@ -169,9 +169,9 @@ def write_bag(path, robot_name, poses, commands, files, pose_topic=None, voltage
     Poses go to ``pose_topic`` (default ``/<robot>/pose``), voltages to
     ``voltage_topic`` (default ``/<robot>/wheel_voltages``); ``None`` lists skip them.
     """
-    from wmr_formation_ros import contract
-    from wmr_formation_ros.bag import BagWriter, team_info
     from wmr_formation_ros.core.geometry import yaw_to_quaternion
+    from wmr_formation_ros.interface import contract
+    from wmr_formation_ros.records.bag import BagWriter, team_info
     info = team_info('lab', 'default', files, [robot_name], [1.5], [0.0], 'realtime', False,
                      None)
     writer = BagWriter(path, info)

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import get_typestore, Stores
-from wmr_formation_ros.team import launch_node_kwargs, team_specs
+from wmr_formation_ros.bringup.team import launch_node_kwargs, team_specs
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]

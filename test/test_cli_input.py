@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from wmr_formation_ros.bringup import RunOptions
+from wmr_formation_ros.bringup.run import RunOptions
 from wmr_formation_ros.cli import main
 from wmr_formation_ros.core.metrics import compute_metrics
 from wmr_formation_ros.ros.known import closest, is_known

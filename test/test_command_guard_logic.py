@@ -1,5 +1,5 @@
 """
-Issue #19 item 3: the robot's command guard decides without ROS (ros/command_guard.py).
+Issue #19 item 3: the robot's command guard decides without ROS (supervision/command_guard.py).
 
 Times are integer nanoseconds: ``now`` on the node clock (stamps), ``steady`` on the
 steady clock (time-outs, slew limit).  The tests drive both by hand.
@@ -10,11 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from wmr_formation_ros.diagnostics import ERROR, OK, WARN
-from wmr_formation_ros.ros.command_guard import (check_command, check_guard_parameters,
-                                                 CommandError, CommandGuard, GuardLimits,
-                                                 GuardState, Reject, THROTTLE_S, UPPER,
-                                                 WHEEL_JOINTS)
+from wmr_formation_ros.interface.diagnostics import ERROR, OK, WARN
+from wmr_formation_ros.supervision.command_guard import (check_command, check_guard_parameters,
+                                                         CommandError, CommandGuard, GuardLimits,
+                                                         GuardState, Reject, THROTTLE_S, UPPER,
+                                                         WHEEL_JOINTS)
 
 MS = 1_000_000
 S = 1_000_000_000
@@ -253,8 +253,7 @@ def test_the_defaults_are_usable():
 
 # -- the message conversion (no DDS) ------------------------------------------
 def test_the_stamped_command_round_trips_through_joint_state():
-    from wmr_formation_ros.ros.conversions import (joint_state_to_voltages,
-                                                   voltages_to_joint_state)
+    from wmr_formation_ros.ros.conversions import joint_state_to_voltages, voltages_to_joint_state
     msg = voltages_to_joint_state([1.5, -2.25], T0 + 123, WHEEL_JOINTS)
     assert list(msg.name) == list(WHEEL_JOINTS) and msg.header.frame_id == ''
     assert len(msg.position) == 0 and len(msg.velocity) == 0

@@ -3,7 +3,7 @@
 from rclpy.qos import (DurabilityPolicy, qos_profile_sensor_data, QoSProfile,
                        ReliabilityPolicy)
 
-from wmr_formation_ros import contract
+from wmr_formation_ros.interface import contract
 from wmr_formation_ros.ros import qos
 
 

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from wmr_formation_ros.core.formation_schedule import (
-    evaluate, FormationSchedule, peak_rates, quintic)
+from wmr_formation_ros.core.formation_schedule import (evaluate, FormationSchedule, peak_rates,
+                                                       quintic)
 
 
 def test_quintic_meets_its_boundary_conditions():

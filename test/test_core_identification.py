@@ -57,6 +57,7 @@ def _fit(series, model, truth_robot, pose='pose_measured', **kw):
     return ident.identify(ident.make_segments(track, 1.0), nominal, **kw)
 
 
+@pytest.mark.slow   # a long offline fit: not in `make test-fast`
 def test_identification_recovers_the_package_plant(scenario_1):
     """Scenario 1, 8 s, noisy poses, no (58): what is estimated is near the truth."""
     series, model, truth = scenario_1
@@ -77,6 +78,7 @@ def test_identification_recovers_the_package_plant(scenario_1):
     assert fit.rms_position < 0.005 < fit.rms_position_nominal   # m; noise is 3 mm per axis
 
 
+@pytest.mark.slow   # a long offline fit: not in `make test-fast`
 def test_straight_line_is_reported_undetermined(tmp_path):
     """A straight run at constant speed tells nothing about the inertia I."""
     series, model, truth = _record(tmp_path, '1', [STRAIGHT], 4.0)

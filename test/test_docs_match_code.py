@@ -6,9 +6,9 @@ import re
 
 import pytest
 
-from wmr_formation_ros import contract
-from wmr_formation_ros.diagnostics import Mode
-from wmr_formation_ros.ros import validation as check
+from wmr_formation_ros.interface import contract
+from wmr_formation_ros.interface.diagnostics import Mode
+from wmr_formation_ros.supervision import validation as check
 
 DOCS = Path(__file__).resolve().parents[1] / 'docs'
 

@@ -14,10 +14,10 @@ import pytest
 from wmr_formation_ros.core.formation import output
 from wmr_formation_ros.core.leader import Reference
 from wmr_formation_ros.core.timing import to_s
-from wmr_formation_ros.diagnostics import ERROR, Mode, OK
-from wmr_formation_ros.ros import validation as check
-from wmr_formation_ros.ros.arming import PEAK_RATE, Reapproach, smoothstep
-from wmr_formation_ros.ros.supervisor import Action, FollowerSupervisor, SafetyLimits
+from wmr_formation_ros.interface.diagnostics import ERROR, Mode, OK
+from wmr_formation_ros.supervision import validation as check
+from wmr_formation_ros.supervision.arming import PEAK_RATE, Reapproach, smoothstep
+from wmr_formation_ros.supervision.supervisor import Action, FollowerSupervisor, SafetyLimits
 
 MS = 1_000_000
 T0 = 1_000_000 * MS

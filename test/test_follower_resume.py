@@ -11,8 +11,8 @@ import pytest
 
 from wmr_formation_ros.core.leader import Reference
 from wmr_formation_ros.core.timing import to_s
-from wmr_formation_ros.diagnostics import Mode
-from wmr_formation_ros.ros.supervisor import Action, FollowerSupervisor, SafetyLimits
+from wmr_formation_ros.interface.diagnostics import Mode
+from wmr_formation_ros.supervision.supervisor import Action, FollowerSupervisor, SafetyLimits
 
 MS = 1_000_000
 T0 = 1_000_000 * MS

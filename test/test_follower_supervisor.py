@@ -10,9 +10,10 @@ import pytest
 
 from wmr_formation_ros.core.leader import Reference
 from wmr_formation_ros.core.timing import to_s
-from wmr_formation_ros.diagnostics import Mode
-from wmr_formation_ros.ros.supervisor import (Action, changes_formation, FollowerSupervisor,
-                                              needs_rebuild, SafetyLimits, WATCHDOG_MAX_NS)
+from wmr_formation_ros.interface.diagnostics import Mode
+from wmr_formation_ros.supervision.supervisor import (Action, changes_formation,
+                                                      FollowerSupervisor, needs_rebuild,
+                                                      SafetyLimits, WATCHDOG_MAX_NS)
 
 MS = 1_000_000
 T0 = 1_000_000 * MS            # the node clock at start-up (1000 s)

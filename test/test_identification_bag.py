@@ -107,8 +107,8 @@ def test_metrics_check_exit_status(recorded, capsys):
     metrics = json.loads((recorded['tmp'] / 'm.json').read_text())
     assert metrics['team']['min_distance_m'] is None          # a lone follower
     assert metrics['followers'][0]['saturated_share'] == 0.0  # below 24 V throughout
-    from wmr_formation_ros.bag import read_series
     from wmr_formation_ros.core.checks import formation_error_after
+    from wmr_formation_ros.records.bag import read_series
     series, _info = read_series(bag)
     worst, _rms = formation_error_after(series['t'], series['e'], 4.0)
 

@@ -15,6 +15,9 @@ import independent_robot as ir
 import pytest
 from wmr_formation_ros.cli import main
 
+# long offline fits (15-40 s each): not in `make test-fast` (issue #20)
+pytestmark = pytest.mark.slow
+
 REL_TOL = 0.05
 DURATION = 15.0   # s of excitation
 # identify's name -> the independent robot's identifiable quantity

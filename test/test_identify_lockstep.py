@@ -16,13 +16,16 @@ import json
 
 import numpy as np
 import pytest
-from wmr_formation_ros import contract
-from wmr_formation_ros.bag import BagWriter, lockstep_voltages, team_info
 from wmr_formation_ros.cli import main
 from wmr_formation_ros.core.config import scenario_files
 from wmr_formation_ros.core.geometry import yaw_to_quaternion
 from wmr_formation_ros.core.simulation import Scenario, World
-from wmr_formation_ros.diagnostics import INDEX, SIZE
+from wmr_formation_ros.interface import contract
+from wmr_formation_ros.interface.diagnostics import INDEX, SIZE
+from wmr_formation_ros.records.bag import BagWriter, lockstep_voltages, team_info
+
+# long offline fits (15-40 s each): not in `make test-fast` (issue #20)
+pytestmark = pytest.mark.slow
 
 PERIOD_NS = 20_000_000
 DURATION = 20.0

@@ -10,12 +10,16 @@ short plays that robot; the pooled fit is the fit of the same record from the la
 import argparse
 
 import numpy as np
+import pytest
 from test_identify_lockstep import _lost, _run, _write_lockstep_bag, LAB
-from wmr_formation_ros import sysid
-from wmr_formation_ros.bag import read_tracks
 from wmr_formation_ros.core import identification as ident
 from wmr_formation_ros.core.config import load_parameter_files, node_parameters, scenario_files
 from wmr_formation_ros.core.simulation import follower_node
+from wmr_formation_ros.records.bag import read_tracks
+from wmr_formation_ros.tools import sysid
+
+# long offline fits (15-40 s each): not in `make test-fast` (issue #20)
+pytestmark = pytest.mark.slow
 
 ARGS = argparse.Namespace(unexcited_rel_std=ident.UNEXCITED_REL_STD, scale='mass', fix=[],
                           disturbance='zero')

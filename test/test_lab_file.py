@@ -6,11 +6,11 @@ import sys
 
 import numpy as np
 import pytest
-from wmr_formation_ros import tuning
 from wmr_formation_ros.core.config import load_parameter_files, scenario_files
 from wmr_formation_ros.core.lab import check_lab, formation_slots, LabFileError
 from wmr_formation_ros.core.leader import build_leader, StoppingLeader, WaypointLeader
 from wmr_formation_ros.core.simulation import Scenario, simulate
+from wmr_formation_ros.tools import tuning
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -4,9 +4,9 @@ import json
 from pathlib import Path
 import re
 
-from wmr_formation_ros.contract import robot_topics
 from wmr_formation_ros.core.config import load_parameter_files
-from wmr_formation_ros.diagnostics import INDEX, status_name
+from wmr_formation_ros.interface.contract import robot_topics
+from wmr_formation_ros.interface.diagnostics import INDEX, status_name
 from wmr_formation_ros.nodes.formation_visualizer import TOPIC as MARKERS
 import yaml
 
@@ -82,7 +82,7 @@ def _qos_text(q):
 
 
 def test_hardware_doc_qos_table_is_the_contract():
-    from wmr_formation_ros import contract
+    from wmr_formation_ros.interface import contract
     text = (ROOT / 'docs' / 'hardware.md').read_text()
     table = text.split('## QoS: offered / requested', 1)[1].split('\n## ', 1)[0]
     rows = [[c.strip() for c in line.strip().strip('|').split('|')]

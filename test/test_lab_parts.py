@@ -11,9 +11,9 @@ import sys
 
 import pytest
 
+from wmr_formation_ros.bringup.team import (launch_node_kwargs, parse_remap, Remap, select_parts,
+                                            team_specs)
 from wmr_formation_ros.nodes.follower_team import remaps_from, robots_from
-from wmr_formation_ros.team import (launch_node_kwargs, parse_remap, Remap, select_parts,
-                                    team_specs)
 
 ROOT = Path(__file__).resolve().parents[1]
 MOCAP = 'follower_1:pose:=/vrpn_mocap/robot1/pose'
@@ -95,7 +95,7 @@ def test_the_launch_file_takes_only_and_remap(monkeypatch):
 
 
 def test_simulation_isolates_whatever_the_caller_set(tmp_path):
-    from wmr_formation_ros.network import network_env
+    from wmr_formation_ros.bringup.network import network_env
     caller = {'ROS_DOMAIN_ID': '42', 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET',
               'ROS_STATIC_PEERS': '192.168.10.11', 'PATH': '/usr/bin'}
     env, network = network_env(True, tmp_path, 17, base=caller)
@@ -105,7 +105,7 @@ def test_simulation_isolates_whatever_the_caller_set(tmp_path):
 
 
 def test_hardware_keeps_the_caller_s_network(tmp_path):
-    from wmr_formation_ros.network import network_env
+    from wmr_formation_ros.bringup.network import network_env
     caller = {'ROS_DOMAIN_ID': '42', 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET',
               'ROS_STATIC_PEERS': '192.168.10.11;192.168.10.12', 'PATH': '/usr/bin'}
     env, network = network_env(False, tmp_path, base=caller)

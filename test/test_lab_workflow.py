@@ -30,6 +30,9 @@ from wmr_formation_ros.core.leader import build_leader
 from wmr_formation_ros.core.simulation import Scenario
 import yaml
 
+# long offline fits (15-40 s each): not in `make test-fast` (issue #20)
+pytestmark = pytest.mark.slow
+
 ROBOT = ir.Robot()     # 6.5 kg, b 0.15 m, r 0.08 m, 12 V
 NAME = 'follower_1'
 RHO, THETA = 0.7, -np.pi / 3

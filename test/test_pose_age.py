@@ -1,6 +1,6 @@
-"""Pose-age statistics of the follower diagnostics (ros/pose_age.py), without DDS."""
+"""Pose-age statistics of the follower diagnostics (supervision/pose_age.py), without DDS."""
 
-from wmr_formation_ros.ros.pose_age import PoseAges
+from wmr_formation_ros.supervision.pose_age import PoseAges
 
 MS = 1_000_000
 

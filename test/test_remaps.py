@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from wmr_formation_ros.bag import team_info, topic_names
-from wmr_formation_ros.remaps import (expand, observer_remaps, parse_remap, resolve,
-                                      robot_topics, team_topics)
-from wmr_formation_ros.team import team_specs
+from wmr_formation_ros.bringup.team import team_specs
+from wmr_formation_ros.interface.remaps import (expand, observer_remaps, parse_remap, resolve,
+                                                robot_topics, team_topics)
+from wmr_formation_ros.records.bag import team_info, topic_names
 
 ROBOTS = ['follower_1', 'follower_2']
 MOCAP = ['follower_1:pose:=/mocap/follower_1/pose', 'follower_2:pose:=/mocap/follower_2/pose']
@@ -122,8 +122,8 @@ def test_bag_readers_resolve_through_the_recorded_team_info():
 
 def _odometry_bag(path, stamps_ns, poses):
     """Write a bag as the recorder does for a remapped follower with pose_type Odometry."""
-    from wmr_formation_ros.bag import BagWriter
     from wmr_formation_ros.core.geometry import yaw_to_quaternion
+    from wmr_formation_ros.records.bag import BagWriter
     remaps = ['follower_1:pose:=/odom_bridge/follower_1']
     info = team_info(1, 'default', [], ['follower_1'], [1.0], [0.0], 'realtime', False, 1.0,
                      team_topics(['follower_1'], remaps, simulator=False), remaps)
@@ -151,7 +151,7 @@ def _odometry_bag(path, stamps_ns, poses):
 
 
 def test_a_remapped_odometry_pose_source_is_read_from_the_bag(tmp_path):
-    from wmr_formation_ros.bag import read_series, read_tracks
+    from wmr_formation_ros.records.bag import read_series, read_tracks
     stamps = [10 ** 18 + k * 20_000_000 for k in range(5)]
     poses = [(0.1 * k, -0.2 * k, 0.05 * k) for k in range(5)]
     _odometry_bag(tmp_path / 'bag', stamps, poses)

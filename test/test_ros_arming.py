@@ -27,9 +27,12 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from wmr_formation_ros.core.leader import Reference
 from wmr_formation_ros.core.timing import to_s
-from wmr_formation_ros.diagnostics import ERROR, INDEX, status_name
+from wmr_formation_ros.interface.diagnostics import ERROR, INDEX, status_name
 from wmr_formation_ros.ros import qos
 from wmr_formation_ros.ros.conversions import pose_to_msg, reference_to_msg
+
+# the real-time tier (issue #20): wall-clock DDS timing, `make test-realtime`
+pytestmark = pytest.mark.realtime
 
 ROBOT = 'follower_1'
 NODE = f'/{ROBOT}/follower_controller'

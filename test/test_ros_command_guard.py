@@ -24,13 +24,16 @@ from ros_test_utils import (connect_follower, output_of, params_files, ProbeNode
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from wmr_formation_ros import contract
 from wmr_formation_ros.core.leader import Reference
 from wmr_formation_ros.core.timing import to_s
+from wmr_formation_ros.interface import contract
 from wmr_formation_ros.ros import qos
-from wmr_formation_ros.ros.command_guard import WHEEL_JOINTS
 from wmr_formation_ros.ros.conversions import (pose_to_msg, reference_to_msg, time_to_ns,
                                                voltages_to_joint_state)
+from wmr_formation_ros.supervision.command_guard import WHEEL_JOINTS
+
+# the real-time tier (issue #20): wall-clock DDS timing, `make test-realtime`
+pytestmark = pytest.mark.realtime
 
 MS = 1_000_000
 TIMEOUT = 0.1        # s, command_timeout of the guard under test

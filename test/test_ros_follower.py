@@ -18,8 +18,8 @@ from wmr_formation_ros.core.leader import build_leader, Reference
 from wmr_formation_ros.core.simulation import Scenario
 from wmr_formation_ros.core.timing import step_seconds, to_s
 from wmr_formation_ros.ros import qos
-from wmr_formation_ros.ros.controller_state import transfer_state
 from wmr_formation_ros.ros.conversions import pose_to_msg, reference_to_msg
+from wmr_formation_ros.supervision.controller_state import transfer_state
 
 ROBOT = 'follower_1'
 NODE = f'/{ROBOT}/follower_controller'

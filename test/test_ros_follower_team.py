@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from ros_test_utils import params_files, start_node, stop_nodes
 from wmr_formation_ros.core.simulation import Scenario, simulate
-from wmr_formation_ros.ros.record import read_record
+from wmr_formation_ros.interface.record import read_record
 import yaml
 
 DURATION = 2.0

@@ -10,6 +10,9 @@ import sys
 import pytest
 from ros_test_utils import params_files, ProbeNode, ROOT, stop_nodes
 
+# the real-time tier (issue #20): wall-clock DDS timing, `make test-realtime`
+pytestmark = pytest.mark.realtime
+
 
 def _subscriptions(probe, robot):
     node = probe.node

@@ -1,11 +1,12 @@
 """Lockstep ROS run of Scenario 1 reproduces the offline simulator."""
 
+from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 import pytest
-from ros_test_utils import params_files, start_node, stop_nodes
+from ros_test_utils import params_files, ProbeNode, start_node, stop_nodes
 
 from wmr_formation_ros.core.simulation import Scenario, simulate
-from wmr_formation_ros.ros.record import read_record, record_metrics
+from wmr_formation_ros.interface.record import read_record, record_metrics
 
 DURATION = 20.0
 
@@ -24,10 +25,23 @@ def test_lockstep_scenario_1_matches_offline(ros_env, tmp_path):
     sim = start_node('plant_simulator', [*files, '-p', 'mode:=lockstep',
                                          '-p', f'duration:={DURATION}',
                                          '-p', f'record_path:={record}'], ros_env, tmp_path)
+    leader_times = []   # what the progress display shows (issue #20: it stood at 0.00)
+
+    def take(msg):
+        for status in msg.status:
+            values = {kv.key: kv.value for kv in status.values}
+            if status.name == 'virtual_leader' and 'leader_time' in values:
+                leader_times.append(float(values['leader_time']))
     try:
-        assert sim.wait(120) == 0, (tmp_path / 'plant_simulator.log').read_text()
+        with ProbeNode(ros_env) as probe:
+            probe.node.create_subscription(DiagnosticArray, '/diagnostics', take, 100)
+            probe.spin_until(lambda: sim.poll() is not None, 120, 'the end of the run')
+        assert sim.returncode == 0, (tmp_path / 'plant_simulator.log').read_text()
     finally:
         stop_nodes(procs + [sim])
+    # the leader's time is the simulated time: it advances through the run (~1 report/s)
+    assert len(leader_times) >= 3 and leader_times == sorted(leader_times), leader_times
+    assert 0.5 * DURATION < max(leader_times) <= DURATION + 0.1, leader_times
     log = (tmp_path / 'plant_simulator.log').read_text()
     assert 'no voltages from' not in log, log   # no step fell back to a timeout
     offline = simulate(scenario, 'proposed', duration=DURATION)

@@ -7,12 +7,12 @@ from diagnostic_msgs.msg import DiagnosticArray
 import pytest
 from ros_test_utils import ProbeNode
 
-from wmr_formation_ros import contract
-from wmr_formation_ros.diagnostics import OK, status_name
+from wmr_formation_ros.bringup.monitor import Monitor
+from wmr_formation_ros.interface import contract
+from wmr_formation_ros.interface.diagnostics import OK, status_name
 from wmr_formation_ros.ros import qos
 from wmr_formation_ros.ros.conversions import diagnostic_msg
 from wmr_formation_ros.ros.graph_report import status_array
-from wmr_formation_ros.ros.monitor import Monitor
 
 ROBOTS = ['follower_1', 'follower_2', 'follower_3']
 

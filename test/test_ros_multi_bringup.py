@@ -17,8 +17,11 @@ import numpy as np
 import pytest
 from ros_test_utils import initial_formation_errors, ROOT
 from wmr_formation_ros.core.simulation import Scenario
-from wmr_formation_ros.results import load_series
+from wmr_formation_ros.records.results import load_series
 import yaml
+
+# the real-time tier (issue #20): wall-clock DDS timing, `make test-realtime`
+pytestmark = pytest.mark.realtime
 
 CLI = [sys.executable, '-m', 'wmr_formation_ros.cli']
 DURATION = 18.0   # s of wall time for the simulated half (the leader starts a few s late)

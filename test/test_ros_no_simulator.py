@@ -11,10 +11,13 @@ from external_plant import formation_error, leader_at
 import numpy as np
 import pytest
 
-from wmr_formation_ros.bag import read_messages, read_series
-from wmr_formation_ros.contract import REFERENCE
 from wmr_formation_ros.core.simulation import Scenario
+from wmr_formation_ros.interface.contract import REFERENCE
+from wmr_formation_ros.records.bag import read_messages, read_series
 import yaml
+
+# the real-time tier (issue #20): wall-clock DDS timing, `make test-realtime`
+pytestmark = pytest.mark.realtime
 
 ROOT = Path(__file__).resolve().parents[1]
 CLI = [sys.executable, '-m', 'wmr_formation_ros.cli']

@@ -19,12 +19,15 @@ from rclpy.qos import qos_profile_sensor_data, QoSProfile
 from ros_test_utils import params_files, ProbeNode, ROOT, stop_nodes
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
-from wmr_formation_ros import contract
 from wmr_formation_ros.core.leader import Reference
-from wmr_formation_ros.diagnostics import INDEX, status_name, WARN
+from wmr_formation_ros.interface import contract
+from wmr_formation_ros.interface.diagnostics import INDEX, status_name, WARN
 from wmr_formation_ros.ros import qos
 from wmr_formation_ros.ros.conversions import pose_to_msg, reference_to_msg
 import yaml
+
+# the real-time tier (issue #20): wall-clock DDS timing, `make test-realtime`
+pytestmark = pytest.mark.realtime
 
 ROBOTS = ['follower_1', 'follower_2', 'follower_3', 'follower_4']
 MOCAP = '/vrpn_mocap/robot4/pose'

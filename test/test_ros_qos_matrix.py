@@ -23,9 +23,9 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from wmr_formation_ros import contract
 from wmr_formation_ros.core.leader import build_leader
 from wmr_formation_ros.core.simulation import Scenario
+from wmr_formation_ros.interface import contract
 from wmr_formation_ros.ros import qos
 from wmr_formation_ros.ros.conversions import clock_msg, pose_to_msg, reference_to_msg
 

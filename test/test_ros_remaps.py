@@ -23,7 +23,10 @@ import pytest
 from rosbags.rosbag2 import Reader
 from test_ros_no_simulator import start_plant, stop_plant, two_robot_file
 
-from wmr_formation_ros.bag import read_info, read_series, read_tracks
+from wmr_formation_ros.records.bag import read_info, read_series, read_tracks
+
+# the real-time tier (issue #20): wall-clock DDS timing, `make test-realtime`
+pytestmark = pytest.mark.realtime
 
 ROOT = Path(__file__).resolve().parents[1]
 CLI = [sys.executable, '-m', 'wmr_formation_ros.cli']
@@ -165,8 +168,8 @@ def test_metrics_plot_parity_and_identify_read_the_remapped_bag(lab_run, tmp_pat
 @pytest.mark.ros
 @pytest.mark.timeout(60)
 def test_the_recorder_subscribes_the_real_names_with_the_pose_sources_type(ros_env):
-    from wmr_formation_ros.remaps import team_topics
-    from wmr_formation_ros.ros.monitor import Monitor
+    from wmr_formation_ros.bringup.monitor import Monitor
+    from wmr_formation_ros.interface.remaps import team_topics
     topics = team_topics(ROBOTS, ['follower_1:pose:=/odom/follower_1',
                                   'follower_2:wheel_voltages:=base/commands'], simulator=False)
     monitor = Monitor(int(ros_env['ROS_DOMAIN_ID']), ROBOTS, False, progress=False,

@@ -9,6 +9,9 @@ from std_srvs.srv import Trigger
 
 from wmr_formation_ros.ros.team_arming import arm_service, arm_team, call_trigger, RESEND_S
 
+# the real-time tier (issue #20): wall-clock DDS timing, `make test-realtime`
+pytestmark = pytest.mark.realtime
+
 
 class LossyServer:
     """A ``Trigger`` server (real DDS) that never answers its first ``lost`` requests."""

@@ -9,7 +9,10 @@ from ros_test_utils import (initial_formation_errors, params_files, ProbeNode, s
 from std_srvs.srv import Trigger
 
 from wmr_formation_ros.core.simulation import Scenario
-from wmr_formation_ros.ros.record import read_record
+from wmr_formation_ros.interface.record import read_record
+
+# the real-time tier (issue #20): wall-clock DDS timing, `make test-realtime`
+pytestmark = pytest.mark.realtime
 
 SIM_DURATION = 18.0   # s of wall time; the leader starts ~1-3 s after the simulator
 LAST = 3.0            # s at the end over which the formation error is checked

@@ -22,10 +22,13 @@ from ros_test_utils import output_of, ProbeNode, start_node, stop_nodes
 from std_msgs.msg import Bool, Empty, Float64MultiArray
 from std_srvs.srv import Trigger
 
-from wmr_formation_ros import contract
-from wmr_formation_ros.diagnostics import ERROR, OK, WARN
+from wmr_formation_ros.interface import contract
+from wmr_formation_ros.interface.diagnostics import ERROR, OK, WARN
 from wmr_formation_ros.ros import qos
 from wmr_formation_ros.ros.conversions import ns_to_time
+
+# the real-time tier (issue #20): wall-clock DDS timing, `make test-realtime`
+pytestmark = pytest.mark.realtime
 
 ROBOTS = ('r1', 'r2', 'r3')
 HOME = {'r1': (-1.0, 0.0), 'r2': (0.0, 0.0), 'r3': (1.0, 0.0)}

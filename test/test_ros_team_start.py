@@ -14,8 +14,11 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from wmr_formation_ros.core.leader import build_leader
 from wmr_formation_ros.core.simulation import Scenario
-from wmr_formation_ros.diagnostics import ERROR, INDEX, status_name
+from wmr_formation_ros.interface.diagnostics import ERROR, INDEX, status_name
 from wmr_formation_ros.ros import qos
+
+# the real-time tier (issue #20): wall-clock DDS timing, `make test-realtime`
+pytestmark = pytest.mark.realtime
 
 TEAM_8 = 'team_8_figure_eight'
 PERIOD = 0.02   # s, control_period of config/paper.yaml (and the simulator's 50 Hz)

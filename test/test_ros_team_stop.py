@@ -49,8 +49,11 @@ from ros_test_utils import params_files, ProbeNode, start_node, stop_nodes
 from std_msgs.msg import Bool, Empty, Float64MultiArray
 from std_srvs.srv import Trigger
 
-from wmr_formation_ros import contract
+from wmr_formation_ros.interface import contract
 from wmr_formation_ros.ros import qos
+
+# the real-time tier (issue #20): wall-clock DDS timing, `make test-realtime`
+pytestmark = pytest.mark.realtime
 
 ROBOTS = ('follower_1', 'follower_2')
 TEAM = ','.join(ROBOTS)

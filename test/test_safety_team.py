@@ -43,9 +43,12 @@ from std_srvs.srv import Trigger
 
 from wmr_formation_ros.core.formation import output
 from wmr_formation_ros.core.simulation import Scenario
-from wmr_formation_ros.diagnostics import INDEX
+from wmr_formation_ros.interface.diagnostics import INDEX
+from wmr_formation_ros.interface.record import read_record
 from wmr_formation_ros.ros import qos
-from wmr_formation_ros.ros.record import read_record
+
+# the real-time tier (issue #20): wall-clock DDS timing, `make test-realtime`
+pytestmark = pytest.mark.realtime
 
 ROBOTS = ('follower_1', 'follower_2')
 DROP, JITTER = 0.2, 0.005

@@ -1,12 +1,12 @@
-"""Pure validation functions of the nodes (ros.validation), without ROS."""
+"""Pure validation functions of the nodes (supervision.validation), without ROS."""
 
 import numpy as np
 import pytest
 
 from wmr_formation_ros.core.controllers import build_controller
 from wmr_formation_ros.core.simulation import Scenario
-from wmr_formation_ros.ros import validation as check
-from wmr_formation_ros.ros.controller_state import reinitialize
+from wmr_formation_ros.supervision import validation as check
+from wmr_formation_ros.supervision.controller_state import reinitialize
 
 S = 1_000_000_000
 

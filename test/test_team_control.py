@@ -3,7 +3,7 @@
 import pytest
 
 from wmr_formation_ros.cli import build_parser
-from wmr_formation_ros.team_control import followers_of, status_lines
+from wmr_formation_ros.tools.team_control import followers_of, status_lines
 
 
 def test_followers_are_found_by_their_arm_services():

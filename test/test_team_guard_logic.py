@@ -10,8 +10,8 @@ import math
 
 import pytest
 
-from wmr_formation_ros.ros.team_guard import (DEFAULTS, GuardLimits, Kind, State, TeamGuard,
-                                              tilt_of)
+from wmr_formation_ros.supervision.team_guard import (DEFAULTS, GuardLimits, Kind, State,
+                                                      TeamGuard, tilt_of)
 
 MS = 1_000_000
 T0 = 1_000_000 * MS

@@ -1,9 +1,9 @@
-"""The real-time leader's start decision (ros/ready.py), without DDS."""
+"""The real-time leader's start decision (supervision/ready.py), without DDS."""
 
 import pytest
 
-from wmr_formation_ros.diagnostics import status_name
-from wmr_formation_ros.ros.ready import Readiness, TeamReadiness
+from wmr_formation_ros.interface.diagnostics import status_name
+from wmr_formation_ros.supervision.ready import Readiness, TeamReadiness
 
 S = 1_000_000_000
 
@@ -46,7 +46,7 @@ def test_a_team_has_followers():
 
 
 def test_the_leader_pauses_when_a_controlling_follower_stops():
-    from wmr_formation_ros.ros.ready import TeamWatch
+    from wmr_formation_ros.supervision.ready import TeamWatch
     watch = TeamWatch(['follower_1', 'follower_2'])
     name = 'follower_1/follower_controller'
     assert watch.observe(name, 'disarmed') is None        # never controlled: no reason

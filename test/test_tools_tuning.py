@@ -9,9 +9,10 @@ import json
 
 import numpy as np
 import pytest
-from wmr_formation_ros import robustness, tuning
 from wmr_formation_ros.core.config import load_parameter_files, WILDCARD
 from wmr_formation_ros.core.simulation import Scenario, simulate
+from wmr_formation_ros.tools import robustness
+from wmr_formation_ros.tools import tuning
 import yaml
 
 SMALL_SPACE = {

@@ -17,7 +17,7 @@ every change) and zero voltages on exit (SIGINT, SIGTERM, an error).
 
 The rules -- reject malformed, non-finite, stale, out-of-order and future commands,
 hard limit, slew limit, time-out to zero at once -- are
-:class:`~wmr_formation_ros.ros.command_guard.CommandGuard` (ROS-free, unit-tested).
+:class:`~wmr_formation_ros.supervision.command_guard.CommandGuard` (ROS-free, unit-tested).
 Stamps are compared with the node clock (synchronise the robot's clock with the
 follower's, chrony); time-outs and the slew limit run on the steady clock.  Every
 parameter is read-only: restart the guard to change one (it publishes zero on exit).
@@ -31,15 +31,15 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from .. import contract
 from ..core.timing import to_s
-from ..ros import command_guard as cg
+from ..interface import contract
 from ..ros import qos
-from ..ros import validation as check
 from ..ros.conversions import joint_state_to_voltages, voltages_to_msg
 from ..ros.graph_report import status_array
-from ..ros.parameters import ParameterSet, Spec
+from ..ros.parameters import ParameterSet
 from ..ros.runtime import FormationNode, main_for
+from ..ros.specs import guard_specs
+from ..supervision import command_guard as cg
 
 NAME = 'command_guard'
 OUTPUT_TOPIC = 'motor_voltages'   # relative: /<robot>/motor_voltages
@@ -47,43 +47,8 @@ DIAGNOSTICS_PERIOD_S = 1.0
 T = Parameter.Type
 
 
-def guard_specs():
-    """Parameters of the command guard node (name -> Spec); all read-only."""
-    def upto(name, low=0.0):
-        return (low, cg.UPPER[name])
-    return {
-        'input': Spec('command input: stamped (wheel_voltages_stamped, JointState: stale '
-                      'commands are rejected by their stamp) | unstamped (wheel_voltages, '
-                      'Float64MultiArray: only the receive-time time-out applies)',
-                      ptype=T.STRING, default=cg.INPUTS[0], read_only=True,
-                      constraints='one of: ' + ', '.join(cg.INPUTS)),
-        'joint_names': Spec('names a stamped command must carry, right wheel joint first '
-                            '(others are rejected)', ptype=T.STRING_ARRAY,
-                            default=list(cg.WHEEL_JOINTS), read_only=True),
-        'command_timeout': Spec('s without an accepted command after which the output is '
-                                'zero (at once, not ramped)', ptype=T.DOUBLE,
-                                default=cg.COMMAND_TIMEOUT, bounds=upto('command_timeout'),
-                                read_only=True),
-        'max_command_age': Spec('s: a stamped command older than this (node clock minus '
-                                'stamp) is rejected as stale', ptype=T.DOUBLE,
-                                default=cg.MAX_COMMAND_AGE, bounds=upto('max_command_age'),
-                                read_only=True),
-        'max_future_stamp': Spec('s a stamp may be ahead of the node clock', ptype=T.DOUBLE,
-                                 default=check.MAX_FUTURE_STAMP,
-                                 bounds=upto('max_future_stamp'), read_only=True),
-        'slew_rate': Spec('V/s, largest rate of change of the output voltage',
-                          ptype=T.DOUBLE, default=cg.SLEW_RATE, bounds=upto('slew_rate'),
-                          read_only=True),
-        'voltage_limit': Spec('V, hard limit |u| <= voltage_limit of every output',
-                              ptype=T.DOUBLE, default=check.HARDWARE_VOLTAGE_LIMIT,
-                              bounds=upto('voltage_limit'), read_only=True),
-        'rate': Spec('Hz, the guard loop: time-out check and output stream', ptype=T.DOUBLE,
-                     default=cg.RATE, bounds=upto('rate'), read_only=True),
-    }
-
-
 class CommandGuardNode(FormationNode):
-    """ROS wrapper of :class:`~wmr_formation_ros.ros.command_guard.CommandGuard`."""
+    """ROS wrapper of :class:`~wmr_formation_ros.supervision.command_guard.CommandGuard`."""
 
     def __init__(self):
         super().__init__(NAME)

@@ -6,14 +6,14 @@ Subscribes ``pose`` (``pose_type``: PoseStamped by default, or the pose of an Od
 PoseWithCovarianceStamped) and ``/leader/reference`` (MultiDOFJointTrajectory),
 requesting best effort + volatile so that every publisher matches (lockstep: a
 reliable, transient-local reference; refused publishers are reported on
-``/diagnostics``, :func:`wmr_formation_ros.contract.requested`); publishes ``wheel_voltages``
+``/diagnostics``, :func:`..interface.contract.requested`); publishes ``wheel_voltages``
 (Float64MultiArray ``[u_right, u_left]``, reliable) once per accepted or rejected
-pose, ``controller_state`` and ``/diagnostics`` (:mod:`wmr_formation_ros.diagnostics`);
-the contract is :mod:`wmr_formation_ros.contract`.
+pose, ``controller_state`` and ``/diagnostics`` (:mod:`wmr_formation_ros.interface.diagnostics`);
+the contract is :mod:`wmr_formation_ros.interface.contract`.
 
 The node converts messages, holds parameters, publishes and logs.  What to do with
 each input -- control with which time step, restart the observer, answer with zero
-voltages, ignore -- is decided by :class:`~wmr_formation_ros.ros.supervisor.FollowerSupervisor`
+voltages, ignore -- is decided by :class:`~..supervision.supervisor.FollowerSupervisor`
 (ROS-free, unit-tested): the fail-safe rules of docs/hardware.md, the watchdog
 (real time; it sleeps until the earliest possible time-out while data flows,
 because a wake-up costs more CPU than its work on a small machine, BENCHMARKS.md),
@@ -33,7 +33,7 @@ that escapes anyway ends the process after zero voltages (:func:`..ros.runtime.r
 """
 
 from array import array
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 import traceback
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -47,106 +47,28 @@ from std_msgs.msg import Bool, Float64MultiArray
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from .. import contract
 from ..core.controllers import build_controller
 from ..core.timing import to_s
-from ..diagnostics import (failsafe_state, INDEX, pack_state, status_name, unpack_state, WARN,
-                           write_state_record)
+from ..interface import contract
+from ..interface.diagnostics import (failsafe_state, INDEX, pack_state, status_name, unpack_state,
+                                     WARN, write_state_record)
 from ..ros import qos
-from ..ros import validation as check
-from ..ros.command_guard import check_joint_names, WHEEL_JOINTS
-from ..ros.controller_state import reinitialize, transfer_state
 from ..ros.conversions import (diagnostic_msg, msg_to_pose, msg_to_reference, pose_message,
-                               POSE_TYPES, time_to_ns, voltages_to_joint_state,
-                               voltages_to_msg)
+                               time_to_ns, voltages_to_joint_state, voltages_to_msg)
 from ..ros.graph_report import QoSReports
-from ..ros.parameters import BIG, ParameterSet, shipped_specs, Spec
-from ..ros.pose_age import PoseAges
+from ..ros.parameters import ParameterSet
 from ..ros.runtime import error_message, FormationNode, main_for
-from ..ros.supervisor import (Action, changes_formation, FollowerSupervisor, FormationPlan,
-                              needs_rebuild, SafetyLimits)
+from ..ros.specs import follower_specs, MAX_POSE_AGE  # noqa: F401 - MAX_POSE_AGE: re-exported
+from ..supervision import validation as check
+from ..supervision.command_guard import check_joint_names
+from ..supervision.controller_state import reinitialize, transfer_state
+from ..supervision.pose_age import PoseAges
+from ..supervision.supervisor import (Action, changes_formation, FollowerSupervisor, FormationPlan,
+                                      needs_rebuild, SafetyLimits)
 
 NAME = 'follower_controller'
 DIAGNOSTICS_PERIOD_S = 1.0
 D, B, S = Parameter.Type.DOUBLE, Parameter.Type.BOOL, Parameter.Type.STRING
-MAX_POSE_AGE = 0.1   # s, default of max_pose_age
-
-
-def follower_specs():
-    """Parameters of the follower controller node (name -> Spec)."""
-    specs = shipped_specs('voltage_limit', 'robot', 'observer', 'rbf', 'controller', 'proposed',
-                          'comparison')
-    specs.update(shipped_specs('control_period', read_only=True))
-    specs['world_frame'] = Spec(
-        'frame_id required on poses and references (REP 105 world frame)', read_only=True)
-    specs.update({
-        'formation.rho': Spec('m, formation distance rho of this follower (> 0)',
-                              ptype=D, required=True, bounds=(0.0, BIG)),
-        'formation.theta': Spec('rad, formation angle theta of this follower (|theta| < pi/2)',
-                                ptype=D, required=True, bounds=(-np.pi / 2, np.pi / 2)),
-        'formation.transition_time': Spec(
-            's, duration of the smooth (quintic) transition to a new formation vector',
-            ptype=D, default=check.TRANSITION_TIME, bounds=_upto('formation.transition_time')),
-        'lockstep': Spec('wait for a reference at least as new as each pose (simulation)',
-                         ptype=B, default=False, read_only=True),
-        'pose_timeout': Spec('s without a pose after which zero voltages are sent',
-                             ptype=D, default=check.POSE_TIMEOUT, bounds=_upto('pose_timeout')),
-        'reference_timeout': Spec(
-            's: a leader reference older than this (or none for this long) is not used',
-            ptype=D, default=check.REFERENCE_TIMEOUT, bounds=_upto('reference_timeout')),
-        'max_future_stamp': Spec('s a stamp may be ahead of the node clock',
-                                 ptype=D, default=check.MAX_FUTURE_STAMP,
-                                 bounds=_upto('max_future_stamp')),
-        'arm_on_start': Spec('armed at start with full authority (simulation only; on robots '
-                             'call ~/arm)', ptype=B, default=False, read_only=True),
-        'arm_ramp_time': Spec('s over which the voltage limit ramps up from 0 after ~/arm',
-                              ptype=D, default=check.ARM_RAMP_TIME,
-                              bounds=_upto('arm_ramp_time')),
-        'reference_jump': Spec('m: a leader reference that jumps farther starts a smooth '
-                               're-approach', ptype=D, default=check.REFERENCE_JUMP,
-                               bounds=_upto('reference_jump')),
-        'reapproach_speed': Spec('m/s, largest extra speed of a re-approach after arming or '
-                                 'a jump', ptype=D, default=check.REAPPROACH_SPEED,
-                                 bounds=_upto('reapproach_speed')),
-        'resume_window': Spec('s: a fail-safe at most this long resumes (voltage ramp and '
-                              're-approach); a longer one disarms (call ~/arm)', ptype=D,
-                              default=check.RESUME_WINDOW, bounds=_upto('resume_window')),
-        'allow_live_gain_changes': Spec('accept changes of controller, gains and model '
-                                        'while armed (else refused: ~/disarm first)',
-                                        ptype=B, default=False, read_only=True),
-        'quaternion_tolerance': Spec('allowed | |q| - 1 | of an orientation quaternion',
-                                     ptype=D, default=check.QUATERNION_TOLERANCE,
-                                     bounds=(0.0, 1.0)),
-        'hardware_voltage_limit': Spec('V, what the motor drivers accept; voltage_limit <= it',
-                                       ptype=D, default=check.HARDWARE_VOLTAGE_LIMIT,
-                                       read_only=True, bounds=_upto('hardware_voltage_limit')),
-        'pose_type': Spec('message type of the pose input: ' + ' | '.join(POSE_TYPES)
-                          + ' (Odometry and PoseWithCovarianceStamped: their pose is used)',
-                          ptype=S, default=POSE_TYPES[0], read_only=True,
-                          constraints='one of: ' + ', '.join(POSE_TYPES)),
-        'max_pose_age': Spec('s: warn on /diagnostics when the median |age| (node clock minus '
-                             'stamp) of the poses of the last second exceeds this',
-                             ptype=D, default=MAX_POSE_AGE, bounds=(0.0, BIG)),
-        'allow_condition_55_violation': Spec(
-            'run gains that violate condition (55) with a warning instead of refusing them',
-            ptype=B, default=False),
-        'state_record_dir': Spec(
-            'directory where the node writes <robot>.npy, every controller_state row it '
-            'produced, at exit (simulation runs: the bringup reads it instead of '
-            'subscribing to controller_state every step); empty = none',
-            ptype=S, default='', read_only=True),
-        'joint_names': Spec('names of wheel_voltages_stamped (right wheel joint first): what '
-                            "the robot's command_guard expects",
-                            ptype=Parameter.Type.STRING_ARRAY, default=list(WHEEL_JOINTS),
-                            read_only=True),
-    })
-    specs['voltage_limit'] = replace(specs['voltage_limit'], bounds=_upto('voltage_limit'))
-    return specs
-
-
-def _upto(name):
-    """Descriptor range ``[0, upper bound]`` of a safety parameter."""
-    return (0.0, check.UPPER[name])
 
 
 def build(view, rho, theta):

@@ -25,8 +25,8 @@ from rclpy.parameter import Parameter
 from rclpy.utilities import remove_ros_args
 
 from .follower_controller import FollowerController
+from ..interface.remaps import parse_remap
 from ..ros.runtime import main_for
-from ..team import parse_remap
 
 NAME = 'follower_team'
 

@@ -18,7 +18,7 @@ Subscribes ``/<robot>/ground_truth`` (``source: ground_truth``, simulation) or
 ``robots`` (the bringup and the launch file pass them from the team config).  When the
 followers' poses are remapped (``--remap``), the bringup and the launch file give this
 node the same topics with fully qualified remaps (``-r /follower_1/pose:=/mocap/...``,
-:func:`wmr_formation_ros.remaps.observer_remaps`).
+:func:`wmr_formation_ros.interface.remaps.observer_remaps`).
 """
 
 from collections import deque
@@ -27,17 +27,17 @@ from geometry_msgs.msg import Point, PoseStamped
 from nav_msgs.msg import Odometry
 import numpy as np
 from rclpy.clock import Clock, ClockType
-from rclpy.parameter import Parameter
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
-from .. import contract
 from ..core.formation import output
 from ..core.geometry import yaw_to_quaternion
+from ..interface import contract
 from ..ros import qos
 from ..ros.conversions import msg_to_pose, msg_to_reference, ns_to_time
-from ..ros.parameters import BIG, ParameterSet, Spec
+from ..ros.parameters import ParameterSet
 from ..ros.runtime import FormationNode, main_for
+from ..ros.specs import visualizer_specs
 
 NAME = 'formation_visualizer'
 TOPIC = contract.MARKERS.name
@@ -50,26 +50,6 @@ def slot_positions(leader_xy, poses, rho, theta):
     poses = np.asarray(poses, dtype=float)
     return np.asarray(leader_xy, dtype=float)[None, :2] - (output(poses, rho, theta)
                                                            - poses[:, :2])
-
-
-def visualizer_specs():
-    """Parameters of the visualizer node."""
-    DA = Parameter.Type.DOUBLE_ARRAY
-    return {
-        'world_frame': Spec('frame_id of the markers (REP 105 world frame)', read_only=True),
-        'robots': Spec('names of the robots (topic prefixes)', ptype=Parameter.Type.STRING_ARRAY,
-                       required=True, read_only=True),
-        'formation_rho': Spec('m, rho of each robot, in the order of robots', ptype=DA,
-                              required=True, read_only=True),
-        'formation_theta': Spec('rad, theta of each robot, in the order of robots', ptype=DA,
-                                required=True, read_only=True),
-        'source': Spec('ground_truth (simulation) | pose (hardware)', ptype=Parameter.Type.STRING,
-                       default='ground_truth', read_only=True),
-        'trail_length': Spec('positions kept per trail', ptype=Parameter.Type.INTEGER,
-                             default=2000, bounds=(1, 10 ** 7), read_only=True),
-        'rate': Spec('Hz, marker publishing rate (wall clock)', ptype=Parameter.Type.DOUBLE,
-                     default=10.0, bounds=(1e-3, BIG), read_only=True),
-    }
 
 
 def _marker(ns, mid, mtype, frame, stamp, rgb, alpha=1.0, scale=(0.1, 0.1, 0.1)):

@@ -21,7 +21,7 @@ too, as a motor driver's watchdog must (docs/hardware.md).
   and, with ``autostart: false``, once ``~/start`` (std_srvs/Trigger) was called.
 
 ``duration`` > 0 ends the run (exit status 0) after that much simulated time;
-``record_path`` (non-empty) saves a record (:mod:`wmr_formation_ros.ros.record`)
+``record_path`` (non-empty) saves a record (:mod:`wmr_formation_ros.interface.record`)
 at the end or on SIGINT/SIGTERM.  A lockstep run logs its speed at the end
 (steps, wall time, simulated seconds per wall second).
 
@@ -48,58 +48,24 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from .. import contract
 from ..core.simulation import World
 from ..core.timing import step_seconds, to_ns, to_s
-from ..diagnostics import ERROR
+from ..interface import contract
+from ..interface.diagnostics import ERROR
+from ..interface.record import Recorder
 from ..ros import qos
 from ..ros.conversions import (clock_msg, msg_to_reference, msg_to_voltages, odometry_msg,
                                pose_to_msg)
 from ..ros.graph_report import QoSReports, status_array
-from ..ros.parameters import BIG, ParameterSet, shipped_specs, Spec
-from ..ros.record import Recorder
+from ..ros.parameters import ParameterSet, Spec
 from ..ros.runtime import FormationNode, main_for
-from ..ros.validation import BurstLog, clamp_voltages, COMMAND_TIMEOUT
+from ..ros.specs import simulator_specs
+from ..supervision.validation import BurstLog, clamp_voltages
 
 NAME = 'plant_simulator'
 MODES = ('realtime', 'lockstep')
 D, S = Parameter.Type.DOUBLE, Parameter.Type.STRING
 RESEND_NS = 200_000_000   # lockstep: re-send unanswered poses after 0.2 s
-
-
-def simulator_specs():
-    """Parameters declared before ``robots`` is known."""
-    specs = shipped_specs('control_period', 'voltage_limit', 'robot', 'plant', 'sensor',
-                          read_only=True)
-    specs.update({
-        'world_frame': Spec('frame_id of the published poses', read_only=True),
-        'robots': Spec('names of the simulated robots (topic prefixes)',
-                       ptype=Parameter.Type.STRING_ARRAY, required=True, read_only=True),
-        'mode': Spec('realtime (wall clock) | lockstep (publishes /clock, waits for voltages)',
-                     ptype=S, default='realtime', read_only=True,
-                     constraints='one of: realtime, lockstep'),
-        'rate': Spec('Hz, integration and publishing rate in realtime mode', ptype=D,
-                     default=50.0, bounds=(1e-3, BIG), read_only=True),
-        'duration': Spec('s of simulated time after which the node exits; 0 = forever',
-                         ptype=D, default=0.0, bounds=(0.0, BIG), read_only=True),
-        'record_path': Spec('.npz file written at the end of the run; empty = no record',
-                            ptype=S, default='', read_only=True),
-        'autostart': Spec('lockstep: take step 0 as soon as the team is connected; false = '
-                          'wait for a call of ~/start (e.g. until a recorder is ready)',
-                          ptype=Parameter.Type.BOOL, default=True, read_only=True),
-        'lockstep_timeout': Spec('s of wall time to wait for the voltages of a step',
-                                 ptype=D, default=5.0, bounds=(0.0, BIG)),
-        'command_timeout': Spec('s without a voltage command after which a robot brakes '
-                                '(realtime mode; > 0)', ptype=D, default=COMMAND_TIMEOUT,
-                                bounds=(0.0, BIG), read_only=True),
-        'stats_path': Spec('realtime: JSON file of loop latencies and missed control periods '
-                           'written at the end; empty = none', ptype=S, default='',
-                           read_only=True),
-        'stats_skip': Spec('s left out of the statistics after every robot answered once',
-                           ptype=D,
-                           default=2.0, bounds=(0.0, BIG), read_only=True),
-    })
-    return specs
 
 
 class PlantSimulator(FormationNode):

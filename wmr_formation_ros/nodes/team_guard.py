@@ -14,7 +14,7 @@ once a second and on every change.  Services (``std_srvs/Trigger``): ``/team/sto
 latches the stop, ``/team/release`` clears it (refused with the reason while a
 violation persists).
 
-The decisions are :class:`~wmr_formation_ros.ros.team_guard.TeamGuard` (ROS-free,
+The decisions are :class:`~wmr_formation_ros.supervision.team_guard.TeamGuard` (ROS-free,
 unit-tested); this node converts messages, holds the (read-only) parameters, publishes
 and logs.  An exception in a callback latches the stop (the guard keeps running); on
 exit (SIGINT/SIGTERM) the guard publishes true: without its authority the team stops.
@@ -28,14 +28,15 @@ from rclpy.parameter import Parameter
 from std_msgs.msg import Bool, Empty, Float64MultiArray
 from std_srvs.srv import Trigger
 
-from .. import contract
+from ..interface import contract
 from ..ros import qos
-from ..ros import validation as check
-from ..ros.conversions import pose_message, POSE_TYPES, time_to_ns
+from ..ros.conversions import pose_message, time_to_ns
 from ..ros.graph_report import QoSReports, status_array
-from ..ros.parameters import ParameterSet, Spec
+from ..ros.parameters import ParameterSet
 from ..ros.runtime import FormationNode, main_for
-from ..ros.team_guard import BOUNDS, check_robots, DEFAULTS, GuardLimits, TeamGuard
+from ..ros.specs import team_guard_specs
+from ..supervision import validation as check
+from ..supervision.team_guard import check_robots, GuardLimits, TeamGuard
 
 NAME = 'team_guard'
 DIAGNOSTICS_PERIOD_S = 1.0
@@ -44,54 +45,9 @@ REJECT_THROTTLE_S = 5.0
 D, DA, B, S = (Parameter.Type.DOUBLE, Parameter.Type.DOUBLE_ARRAY, Parameter.Type.BOOL,
                Parameter.Type.STRING)
 
-_TEXTS = {
-    'guard.arena_margin': 'm, the allowed area is arena.x x arena.y grown by this '
-                          '(negative: shrunk, a keep-out band along the edges)',
-    'guard.min_distance': 'm, two robots closer than this stop the team; 0 = off',
-    'guard.max_speed': 'm/s, fastest plausible robot: a pose farther than max_speed * dt + '
-                       'jump_tolerance from the previous one is a jump (swapped rigid body)',
-    'guard.jump_tolerance': 'm, added to max_speed * dt in the jump check',
-    'guard.max_z': 'm, |z| of a pose above this stops the team (lifted robot, wrong body)',
-    'guard.max_tilt': 'rad, tilt of a pose (angle of its up axis from the vertical, at least '
-                      '|roll| and |pitch|) above this stops the team; pi = off',
-    'guard.pose_timeout': 's without a pose of a robot (since the start before the first '
-                          'one) after which the team stops',
-    'guard.command_timeout': 's without wheel_voltages from a follower that had published '
-                             '(it crashed) after which the team stops',
-    'heartbeat_timeout': 's without a message on /team/heartbeat after which the team stops; '
-                         '0 = off',
-}
-
-
-def team_guard_specs():
-    """Parameters of the team guard node (name -> Spec); all read-only."""
-    specs = {
-        'robots': Spec('names of the robots (namespaces) the guard watches',
-                       ptype=Parameter.Type.STRING_ARRAY, required=True, read_only=True),
-        'arena.x': Spec('m, [min, max] of the arena in the world frame', ptype=DA,
-                        required=True, read_only=True),
-        'arena.y': Spec('m, [min, max] of the arena in the world frame', ptype=DA,
-                        required=True, read_only=True),
-        'world_frame': Spec('frame_id required on poses (REP 105 world frame)',
-                            read_only=True),
-        'pose_type': Spec('message type of the pose inputs: ' + ' | '.join(POSE_TYPES),
-                          ptype=S, default=POSE_TYPES[0], read_only=True,
-                          constraints='one of: ' + ', '.join(POSE_TYPES)),
-        'quaternion_tolerance': Spec('allowed | |q| - 1 | of an orientation quaternion',
-                                     ptype=D, default=check.QUATERNION_TOLERANCE,
-                                     bounds=(0.0, 1.0), read_only=True),
-        'start_stopped': Spec('start with the team stop latched (a restarted guard never '
-                              'releases a stop by itself; call /team/release)', ptype=B,
-                              default=True, read_only=True),
-    }
-    for name, default in DEFAULTS.items():
-        specs[name] = Spec(_TEXTS[name], ptype=D, default=default, bounds=BOUNDS[name],
-                           read_only=True)
-    return specs
-
 
 class TeamGuardNode(FormationNode):
-    """ROS wrapper of :class:`~wmr_formation_ros.ros.team_guard.TeamGuard`."""
+    """ROS wrapper of :class:`~wmr_formation_ros.supervision.team_guard.TeamGuard`."""
 
     def __init__(self):
         super().__init__(NAME)

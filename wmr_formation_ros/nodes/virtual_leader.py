@@ -19,7 +19,7 @@ The trajectory is :func:`wmr_formation_ros.core.leader.build_leader` of the node
 Team start (real time, ``autostart`` and ``wait_for_team``, the defaults): the leader
 holds its initial reference until every follower named in ``robots`` reports on
 ``/diagnostics`` that it controls (state ``running`` or ``saturating``: it has poses
-and the reference, :mod:`wmr_formation_ros.ros.ready`), then starts, so the whole team
+and the reference, :mod:`wmr_formation_ros.supervision.ready`), then starts, so the whole team
 sees the same first moving reference.  After ``ready_timeout`` an error names the
 followers still missing; the leader keeps holding (they may still come, or
 ``~/start`` starts it by hand).  The leader's own status is on ``/diagnostics``
@@ -31,7 +31,7 @@ Team safety (real time, issue #19): the leader subscribes the team stop latch
 reference holds still) and ``~/start`` is refused until the latch is released
 (``false``); a release starts nothing.  With ``pause_on_follower_stop`` (default) it
 also pauses when a follower of its team that was controlling reports ``failsafe``,
-``disarmed`` or ``fault`` on ``/diagnostics`` (:class:`~..ros.ready.TeamWatch`), and goes
+``disarmed`` or ``fault`` on ``/diagnostics`` (:class:`~..supervision.ready.TeamWatch`), and goes
 on only when ``~/start`` is called: a leader that drives on while one robot stands
 still leads the others into it.
 """
@@ -46,117 +46,22 @@ from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from .. import contract
-from ..core.leader import build_leader, LEADERS, Reference
+from ..core.leader import build_leader, Reference
 from ..core.timing import to_ns, to_s
-from ..diagnostics import DIAGNOSTICS_TOPIC, ERROR, OK, WARN
+from ..interface import contract
+from ..interface.diagnostics import DIAGNOSTICS_TOPIC, ERROR, OK, WARN
 from ..ros import qos
 from ..ros.conversions import reference_to_msg, time_to_ns
 from ..ros.graph_report import QoSReports, status_array
-from ..ros.parameters import BIG, ParameterSet, shipped_specs, Spec
-from ..ros.ready import Readiness, TeamReadiness, TeamWatch
+from ..ros.parameters import ParameterSet
 from ..ros.runtime import FormationNode, main_for
+from ..ros.specs import LEADER_KEYS, leader_specs, team_specs, type_specs  # noqa: F401
+from ..supervision.leader_clock import LeaderClock
+from ..supervision.ready import Readiness, TeamReadiness, TeamWatch
 
 NAME = 'virtual_leader'
 DIAGNOSTICS_PERIOD_S = 1.0
-READY_TIMEOUT = 30.0   # s, default of ready_timeout
 D, DA, S = Parameter.Type.DOUBLE, Parameter.Type.DOUBLE_ARRAY, Parameter.Type.STRING
-
-# Keys read by core.leader.build_leader for each leader type: (type, default, text).
-LEADER_KEYS = {
-    'open_loop_wmr': {
-        'leader.u_ad': (DA, None, 'V, constant (right, left) voltages of the open-loop WMR'),
-        'leader.initial_pose': (DA, [0.0, 0.0, 0.0], 'initial leader pose (x m, y m, phi rad)'),
-    },
-    'excitation_wmr': {   # core.leader.ExcitationWMRLeader: chirps on u_ad, for identification
-        'leader.u_ad': (DA, None, 'V, mean (right, left) voltages of the open-loop WMR'),
-        'leader.initial_pose': (DA, [0.0, 0.0, 0.0], 'initial leader pose (x m, y m, phi rad)'),
-        'leader.excitation_amplitude': (DA, None, 'V, chirp amplitudes (common, differential)'),
-        'leader.excitation_band': (DA, None, 'Hz, chirp band (f_0, f_1)'),
-        'leader.excitation_period': (D, None, 's, duration of one sweep (repeats)'),
-        'leader.excitation_hold': (D, 0.02, 's, zero-order hold of the leader voltage'),
-    },
-    'epitrochoid': {
-        'leader.center': (DA, None, 'm, centre (x_g, y_g) of eq. (59)'),
-        'leader.radii': (DA, None, 'm, radii (R_0, R_1) of eq. (59)'),
-        'leader.omega': (D, None, 'rad/s, angular rate omega_0 of eq. (59)'),
-        'leader.harmonic': (D, 4.0, 'harmonic factor of the R_1 term of eq. (59)'),
-    },
-    'line': {
-        'leader.start': (DA, None, 'm, start point (x, y)'),
-        'leader.heading': (D, None, 'rad, direction of travel'),
-        'leader.speed': (D, None, 'm/s, constant speed'),
-    },
-    'waypoints': {   # core.leader.WaypointLeader: closed periodic spline through the points
-        'leader.waypoints': (DA, None, 'm, closed loop [x1, y1, x2, y2, ...] (>= 3 points)'),
-        'leader.speed': (D, None, 'm/s, travel speed (knots spaced by chord length / speed)'),
-    },
-    'figure_eight': {
-        'leader.center': (DA, None, 'm, centre (x, y) of the lemniscate'),
-        'leader.amplitude': (D, None, 'm, half width A of the lemniscate'),
-        'leader.omega': (D, None, 'rad/s, angular rate'),
-    },
-}
-
-
-def leader_specs():
-    """Parameters every leader declares (the type-specific ones come later)."""
-    specs = shipped_specs('robot', 'plant.dt', 'plant.integrator', 'control_period',
-                          read_only=True)
-    specs.update({
-        'world_frame': Spec('frame_id of the published reference', read_only=True),
-        'leader.type': Spec(f'trajectory type: {" | ".join(LEADERS)}', ptype=S, required=True,
-                            read_only=True),
-        'leader.speed_excitation': Spec('relative amplitude (< 1) of a multisine on a curve '
-                                        "leader's speed along its path (identification "
-                                        'runs); 0 = off', ptype=D, default=0.0,
-                                        bounds=(0.0, 0.95), read_only=True),
-        'leader.speed_excitation_band': Spec('Hz, [f0, f1] of the speed multisine', ptype=DA,
-                                             default=[0.05, 1.0], read_only=True),
-        'leader.speed_excitation_tones': Spec('number of tones of the speed multisine',
-                                              ptype=Parameter.Type.INTEGER, default=8,
-                                              read_only=True),
-        'leader.stop_at': Spec('s of leader time at which a curve leader slows down smoothly '
-                               'and stands still; negative = never', ptype=D, default=-1.0,
-                               read_only=True),
-        'leader.stop_ramp': Spec('s, duration of that smooth stop', ptype=D, default=2.0,
-                                 bounds=(1e-3, BIG), read_only=True),
-        'rate': Spec('Hz, publishing rate in real time', ptype=D, default=50.0,
-                     bounds=(1e-3, BIG), read_only=True),
-        'autostart': Spec('start moving as soon as the node is up (else call ~/start)',
-                          ptype=Parameter.Type.BOOL, default=True, read_only=True),
-        'lockstep': Spec('one reference per /clock tick at the clock time (needs use_sim_time)',
-                         ptype=Parameter.Type.BOOL, default=False, read_only=True),
-        'wait_for_team': Spec('real time + autostart: hold the initial reference until every '
-                              'follower of robots reports ready on /diagnostics',
-                              ptype=Parameter.Type.BOOL, default=True, read_only=True),
-        'ready_timeout': Spec('s to wait for the team before an error names the followers '
-                              'still missing (the leader keeps holding)', ptype=D,
-                              default=READY_TIMEOUT, bounds=(0.0, BIG), read_only=True),
-        'pause_on_follower_stop': Spec('real time: pause when a controlling follower of robots '
-                                       '(every follower if robots is unset) fails safe, '
-                                       'disarms or faults; ~/start goes on',
-                                       ptype=Parameter.Type.BOOL, default=True,
-                                       read_only=True),
-    })
-    return specs
-
-
-def team_specs(required=True):
-    """Parameters of the team a real-time leader watches (``robots``, the scenario's ``/**``)."""
-    spec = Spec('names of the followers (namespaces) the leader waits for and watches',
-                ptype=Parameter.Type.STRING_ARRAY, read_only=True,
-                **({'required': True} if required else {'default': []}))
-    return {'robots': spec}
-
-
-def type_specs(kind):
-    """Parameters of leader type ``kind``; raises ValueError for an unknown type."""
-    if kind not in LEADER_KEYS:
-        raise ValueError(f"parameter 'leader.type' must be one of {LEADERS}, not {kind!r}")
-    return {name: Spec(text, ptype=ptype, default=default, required=default is None,
-                       read_only=True)
-            for name, (ptype, default, text) in LEADER_KEYS[kind].items()}
 
 
 def held(ref):
@@ -180,11 +85,7 @@ class VirtualLeader(FormationNode):
         build_leader(view).reference(2.0 * view['control_period'])
         self.pub = self.create_publisher(MultiDOFJointTrajectory, contract.REFERENCE.name,
                                          qos.REFERENCE_PUB)
-        self.offset_ns = 0            # leader time accumulated before the last (re)start
-        self.resume_ns = None         # node time of the last start; None = not running
-        self.last_clock_ns = None
-        self.published_ns = None      # lockstep: stamp of the newest published reference
-        self.period_ns = to_ns(view['control_period'])
+        self.clock = LeaderClock(self.lockstep, to_ns(view['control_period']))
         for service, callback in (('~/start', self._start), ('~/pause', self._pause),
                                   ('~/reset', self._reset)):
             self.create_service(Trigger, service, callback)
@@ -224,7 +125,7 @@ class VirtualLeader(FormationNode):
         self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics, clock=self.steady)
         self.get_logger().info(
             f"leader {view['leader.type']}, lockstep={self.lockstep}, "
-            f'running={self.resume_ns is not None or self.lockstep}'
+            f'running={self.clock.running}'
             + (f', holding until {self.team.robots} report ready (ready_timeout '
                f"{view['ready_timeout']} s)" if self.team is not None else ''))
 
@@ -243,11 +144,6 @@ class VirtualLeader(FormationNode):
             if sub.topic_name == contract.CLOCK.name:
                 self.destroy_subscription(sub)
 
-    def _leader_time(self, now):
-        if self.resume_ns is None:
-            return self.offset_ns
-        return self.offset_ns + max(0, now - self.resume_ns)
-
     # -- team start ---------------------------------------------------------
     def _on_diagnostics(self, msg):
         for status in msg.status:
@@ -256,7 +152,7 @@ class VirtualLeader(FormationNode):
                 self.team.observe(status.name, state)
             if self.watch is not None:
                 reason = self.watch.observe(status.name, state, status.message)
-                if reason is not None and self.resume_ns is not None:
+                if reason is not None and self.clock.running:
                     self._hold(f'{reason}; call ~/start to go on')
 
     def _on_team_stop(self, msg):
@@ -272,11 +168,8 @@ class VirtualLeader(FormationNode):
 
     def _hold(self, reason, log=True):
         """Pause (the reference holds still) with ``reason`` on /diagnostics."""
-        if self.resume_ns is not None:
-            self.offset_ns = self._leader_time(self._now())
-            self.resume_ns = None
-            if log:
-                self.get_logger().warning(f'paused: {reason}')
+        if self.clock.pause(self._now()) and log:
+            self.get_logger().warning(f'paused: {reason}')
         self._set_status(WARN, 'paused', reason)
 
     def _check_team(self, now):
@@ -298,7 +191,7 @@ class VirtualLeader(FormationNode):
             self._set_status(OK, 'holding', f'waiting for {self.team.describe()}')
 
     def _begin(self, now=None):
-        self.resume_ns = self._now() if now is None else now
+        self.clock.start(self._now() if now is None else now)
         self.team = None
         if self.watch is not None:
             self.watch.restart()
@@ -315,7 +208,7 @@ class VirtualLeader(FormationNode):
         missing = self.team.missing if self.team is not None else []
         msg = status_array(
             self._now(), NAME, 'leader', level, f'{state}: {detail}' if detail else state,
-            (('state', state), ('leader_time', f'{to_s(self._leader_time(self._now())):.3f}'),
+            (('state', state), ('leader_time', f'{to_s(self.clock.time(self._now())):.3f}'),
              ('missing', ' '.join(missing))))
         refused = self.qos_reports.status()
         if refused is not None:
@@ -326,28 +219,16 @@ class VirtualLeader(FormationNode):
         now = self._now()
         if self.team is not None:
             self._check_team(now)
-        ref = self.leader.reference(to_s(self._leader_time(now)))
-        if self.resume_ns is None:
+        ref = self.leader.reference(to_s(self.clock.time(now)))
+        if not self.clock.running:
             ref = held(ref)
         self.pub.publish(reference_to_msg(ref, now, self.world_frame))
 
     def _on_clock(self, msg):
         self.get_clock().set_ros_time_override(Time.from_msg(msg.clock))
-        stamp = time_to_ns(msg.clock)
-        if self.last_clock_ns is not None and stamp <= self.last_clock_ns:
-            return
-        self.last_clock_ns = stamp
-        if self.published_ns is None or self.published_ns < stamp:
-            self._publish_at(stamp)   # first tick (or a clock jump): t_k itself
-        self._publish_at(stamp + self.period_ns)
-
-    def _publish_at(self, stamp):
-        """Lockstep: publish ``reference(stamp)`` stamped ``stamp`` (once per stamp)."""
-        if self.published_ns is not None and stamp <= self.published_ns:
-            return
-        self.published_ns = stamp
-        self.pub.publish(reference_to_msg(self.leader.reference(to_s(stamp)), stamp,
-                                          self.world_frame))
+        for stamp in self.clock.tick(time_to_ns(msg.clock)):   # t_k (first tick), t_{k+1}
+            self.pub.publish(reference_to_msg(self.leader.reference(to_s(stamp)), stamp,
+                                              self.world_frame))
 
     def _service(self, response, ok, message):
         response.success, response.message = ok, message
@@ -358,7 +239,7 @@ class VirtualLeader(FormationNode):
     def _start(self, _request, response):
         if self.lockstep:
             return self._service(response, False, 'lockstep: the leader follows /clock')
-        if self.resume_ns is not None:
+        if self.clock.running:
             return self._service(response, True, 'already running')
         if self.team_stopped:
             return self._service(response, False, 'the team stop is active (/team/estop): '
@@ -367,23 +248,22 @@ class VirtualLeader(FormationNode):
             self.get_logger().warning(f'started by ~/start before the team was ready: '
                                       f'{self.team.describe()}')
         self._begin()
-        return self._service(response, True, f'started at t={to_s(self.offset_ns):.3f} s')
+        return self._service(response, True,
+                             f'started at t={to_s(self.clock.time(self._now())):.3f} s')
 
     def _pause(self, _request, response):
         if self.lockstep:
             return self._service(response, False, 'lockstep: the leader follows /clock')
-        if self.resume_ns is None:
+        if not self.clock.pause(self._now()):
             return self._service(response, True, 'already paused')
-        self.offset_ns = self._leader_time(self._now())
-        self.resume_ns = None
         self._set_status(OK, 'paused', '')
-        return self._service(response, True, f'paused at t={to_s(self.offset_ns):.3f} s')
+        return self._service(response, True, f'paused at t={to_s(self.clock.offset_ns):.3f} s')
 
     def _reset(self, _request, response):
         if self.lockstep:
             return self._service(response, False, 'lockstep: the leader follows /clock')
         self.leader = build_leader(self.params.view)
-        self.offset_ns, self.resume_ns = 0, None
+        self.clock.reset()
         self.team = None
         self._set_status(OK, 'paused', '')
         return self._service(response, True, 'reset to t=0, paused (call ~/start)')

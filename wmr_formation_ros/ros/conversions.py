@@ -18,12 +18,13 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
-from .command_guard import check_command, CommandError, WHEEL_JOINTS
-from .validation import check_voltage_command, position_of, QUATERNION_TOLERANCE, yaw_of
 from ..core.geometry import yaw_to_quaternion
 from ..core.leader import Reference
 from ..core.timing import NS_PER_S, stamp_ns, to_s
-from ..diagnostics import DIAGNOSTIC_KEYS
+from ..interface.diagnostics import DIAGNOSTIC_KEYS
+from ..supervision.command_guard import check_command, CommandError, WHEEL_JOINTS
+from ..supervision.validation import (check_voltage_command, position_of, QUATERNION_TOLERANCE,
+                                      yaw_of)
 
 LEADER_JOINT = 'leader'
 
@@ -210,8 +211,8 @@ def diagnostic_msg(stamp_ns, name, robot, level, message, state, values, extra=(
     Build a one-status ``DiagnosticArray``.
 
     ``values`` is ``{field: float}`` of the controller state (or empty); ``state``
-    one of :data:`wmr_formation_ros.diagnostics.STATES`; the key-values are
-    :data:`wmr_formation_ros.diagnostics.DIAGNOSTIC_KEYS`, then the ``(key, text)``
+    one of :data:`wmr_formation_ros.interface.diagnostics.STATES`; the key-values are
+    :data:`wmr_formation_ros.interface.diagnostics.DIAGNOSTIC_KEYS`, then the ``(key, text)``
     pairs of ``extra``.
     """
     status = DiagnosticStatus(level=bytes([int(level)]), name=name, message=message,

@@ -2,12 +2,12 @@
 What a node tells about its place in the ROS graph: generic diagnostics, QoS refusals.
 
 * :func:`status_array`: a one-status ``diagnostic_msgs/DiagnosticArray`` with
-  free key-values (the follower's own layout is :mod:`wmr_formation_ros.diagnostics`).
+  free key-values (the follower's own layout is :mod:`wmr_formation_ros.interface.diagnostics`).
 * :class:`IncompatibleQoS`: subscription event callbacks that turn DDS's silent
   refusal of a publisher (its offered QoS cannot serve the requested one) into one
   error line naming the topic, the policy and what this node requests, and hand the
   same text to the node for its ``/diagnostics``;
-* :class:`QoSReports`: a node's subscriptions as :func:`wmr_formation_ros.contract.requested`
+* :class:`QoSReports`: a node's subscriptions as :func:`..interface.contract.requested`
   says, their start-up note and their refusals as one ERROR status.
 """
 
@@ -16,7 +16,7 @@ from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.qos import DurabilityPolicy, qos_policy_name_from_kind, ReliabilityPolicy
 
 from .conversions import ns_to_time
-from ..diagnostics import ERROR
+from ..interface.diagnostics import ERROR
 
 
 def status_array(stamp_ns, name, hardware_id, level, message, values=()):
@@ -118,7 +118,7 @@ class QoSReports:
         """
         ``qos_profile`` and ``event_callbacks`` of a subscription for ``request``.
 
-        ``request`` is a :class:`wmr_formation_ros.contract.Request`, ``topic`` the
+        ``request`` is a :class:`wmr_formation_ros.interface.contract.Request`, ``topic`` the
         name subscribed (default: the request's topic).  When the request does not
         accept every publisher the node says so at start-up (info, once per request).
         """

@@ -33,13 +33,9 @@ PER_ROBOT_PREFIXES = ('initial_poses.',)   # initial_poses.<robot>: one per robo
 @functools.lru_cache(maxsize=1)
 def known_parameters():
     """Return ``{name: Parameter.Type or None}`` of every parameter a node declares."""
-    from ..nodes.command_guard import guard_specs
-    from ..nodes.follower_controller import follower_specs
-    from ..nodes.formation_visualizer import visualizer_specs
-    from ..nodes.plant_simulator import simulator_specs
-    from ..nodes.team_guard import team_guard_specs
-    from ..nodes.virtual_leader import LEADER_KEYS, leader_specs
     from .parameters import _infer_type, shipped_defaults
+    from .specs import (follower_specs, guard_specs, LEADER_KEYS, leader_specs, simulator_specs,
+                        team_guard_specs, visualizer_specs)
     known = dict(TOOL_KEYS)
     known.update(BUILTIN_KEYS)
     for specs in (follower_specs(), leader_specs(), simulator_specs(), visualizer_specs(),

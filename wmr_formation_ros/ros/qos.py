@@ -1,18 +1,18 @@
 """
-rclpy quality-of-service profiles of the topic contract (:mod:`wmr_formation_ros.contract`).
+rclpy quality-of-service profiles of the topic contract (:mod:`..interface.contract`).
 
-The contract holds the profiles ROS-free (:class:`~wmr_formation_ros.contract.QoS`);
+The contract holds the profiles ROS-free (:class:`~wmr_formation_ros.interface.contract.QoS`);
 :func:`profile` turns one into an rclpy ``QoSProfile``.  The constants below are
 what the nodes pass to ``create_publisher``/``create_subscription``.
 """
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from .. import contract
+from ..interface import contract
 
 
 def profile(qos):
-    """Return the rclpy ``QoSProfile`` of a contract :class:`~wmr_formation_ros.contract.QoS`."""
+    """Return the rclpy ``QoSProfile`` of a contract :class:`~..interface.contract.QoS`."""
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=int(qos.depth),
                       reliability=(ReliabilityPolicy.RELIABLE if qos.reliable
                                    else ReliabilityPolicy.BEST_EFFORT),

@@ -31,12 +31,11 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from .known import warn_undeclared
-from ..processes import EXECUTOR_ENV
+from ..interface.executors import EXECUTOR_ENV, EXECUTORS
 
 CONFIG_ERRORS = (ValueError, KeyError, ParameterException)
 EXIT_CONFIG = 2
 EXIT_FAULT = 1   # an exception escaped every callback guard
-EXECUTORS = ('events', 'single')
 
 
 def executor_kind():

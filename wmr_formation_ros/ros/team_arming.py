@@ -114,7 +114,7 @@ def release_team(node, spin, timeout, stop=lambda: False):
     repeated every :data:`RETRY_S` s.  Returns the guard's answer; RuntimeError with
     its last reason after ``timeout`` s or on ``stop()``.
     """
-    from .. import contract
+    from ..interface import contract
     deadline = time.monotonic() + float(timeout)
     while True:
         left = deadline - time.monotonic()

@@ -32,7 +32,7 @@ import signal
 import sys
 import time
 
-from . import contract
+from ..interface import contract
 
 ARM_SERVICE = re.compile(r'^/(?P<robot>[^/]+(?:/[^/]+)*)/follower_controller/arm$')
 LEADER = '/virtual_leader'
@@ -145,7 +145,7 @@ class TeamClient:
 
     def trigger(self, name, timeout=5.0):
         """Call a ``std_srvs/Trigger``; return ``(success, message)`` (never raises)."""
-        from .ros.team_arming import call_trigger
+        from ..ros.team_arming import call_trigger
         try:
             return True, call_trigger(self.node, name, self.spin, timeout)
         except RuntimeError as exc:
@@ -155,7 +155,7 @@ class TeamClient:
         """Publish ``/team/estop`` (latched while this process lives); wait for acks."""
         from rclpy.duration import Duration
         from std_msgs.msg import Bool
-        from .ros import qos
+        from ..ros import qos
         if self.estop_pub is None:
             self.estop_pub = self.node.create_publisher(Bool, contract.TEAM_ESTOP.name,
                                                         qos.of(contract.TEAM_ESTOP))
@@ -169,7 +169,7 @@ class TeamClient:
     def statuses(self, seconds, wait=DISCOVERY_S, robots=None):
         """Newest ``(level, message, values)`` of every ``/diagnostics`` status name."""
         from diagnostic_msgs.msg import DiagnosticArray
-        from .ros import qos
+        from ..ros import qos
         newest = {}
 
         def take(msg):
@@ -243,7 +243,7 @@ def cmd_stop(args):
 
 def cmd_arm(args):
     """Release the team stop and arm every follower (nothing moves until ``start``)."""
-    from .ros.team_arming import arm_team
+    from ..ros.team_arming import arm_team
     team = _client(args)
     try:
         if team.guard_present(wait=args.wait):
@@ -304,7 +304,7 @@ def cmd_status(args):
 def cmd_heartbeat(args):
     """Publish the operator heartbeat until Ctrl-C (or SIGTERM)."""
     from std_msgs.msg import Empty
-    from .ros import qos
+    from ..ros import qos
     team = _client(args)
     stop = []
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -323,49 +323,31 @@ def cmd_heartbeat(args):
     return 0
 
 
-def positive_float(text):
-    """Parse a finite number > 0 (argparse type)."""
-    import argparse
-    import math
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'not a number: {text!r}') from None
-    if not (math.isfinite(value) and value > 0.0):
-        raise argparse.ArgumentTypeError(f'must be a positive number, not {text}')
-    return value
-
-
 def register(sub):
     """Add the operator subcommands to the ``wmr-formation`` parser."""
+    from .inputs import positive_float
 
-    def common(p):
+    commands = (
+        ('stop', cmd_stop, 'stop the running team: disarm every follower, pause the leader, '
+         'latch /team/estop', True),
+        ('arm', cmd_arm, 'release the team stop and arm every follower', True),
+        ('start', cmd_start, "start (or resume) the running team's leader", False),
+        ('status', cmd_status, "print each follower's mode, the leader and the guard", True),
+        ('heartbeat', cmd_heartbeat, 'publish /team/heartbeat until Ctrl-C', False))
+    parsers = {}
+    for name, func, text, robots in commands:
+        p = parsers[name] = sub.add_parser(name, help=text)
         p.add_argument('--domain-id', type=int,
                        help='ROS_DOMAIN_ID of the team (default: $ROS_DOMAIN_ID, else 0)')
         p.add_argument('--wait', type=positive_float, default=DISCOVERY_S,
                        help='s to wait for the team to be discovered')
-
-    p = sub.add_parser('stop', help='stop the running team: disarm every follower, pause the '
-                       'leader, latch /team/estop')
-    common(p)
-    p.add_argument('--robots', help='comma-separated followers (default: every one found)')
-    p.set_defaults(func=cmd_stop)
-    p = sub.add_parser('arm', help='release the team stop and arm every follower')
-    common(p)
-    p.add_argument('--robots', help='comma-separated followers (default: every one found)')
-    p.add_argument('--timeout', type=positive_float, default=20.0,
-                   help='s until every follower must have accepted ~/arm')
-    p.set_defaults(func=cmd_arm)
-    p = sub.add_parser('start', help="start (or resume) the running team's leader")
-    common(p)
-    p.set_defaults(func=cmd_start)
-    p = sub.add_parser('status', help="print each follower's mode, the leader and the guard")
-    common(p)
-    p.add_argument('--robots', help='comma-separated followers (default: every one found)')
-    p.add_argument('--seconds', type=positive_float, default=1.5,
-                   help='s to listen to /diagnostics once its publishers are discovered')
-    p.set_defaults(func=cmd_status)
-    p = sub.add_parser('heartbeat', help='publish /team/heartbeat until Ctrl-C')
-    common(p)
-    p.add_argument('--rate', type=positive_float, default=5.0, help='Hz')
-    p.set_defaults(func=cmd_heartbeat)
+        if robots:
+            p.add_argument('--robots',
+                           help='comma-separated followers (default: every one found)')
+        p.set_defaults(func=func)
+    parsers['arm'].add_argument('--timeout', type=positive_float, default=20.0,
+                                help='s until every follower must have accepted ~/arm')
+    parsers['status'].add_argument('--seconds', type=positive_float, default=1.5,
+                                   help='s to listen to /diagnostics once its publishers are '
+                                   'discovered')
+    parsers['heartbeat'].add_argument('--rate', type=positive_float, default=5.0, help='Hz')

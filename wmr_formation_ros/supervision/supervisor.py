@@ -16,7 +16,7 @@ It owns the leader references (:class:`~wmr_formation_ros.core.reference.Referen
 the formation schedule (:class:`~wmr_formation_ros.core.formation_schedule.FormationSchedule`,
 runtime changes as :class:`FormationPlan`), the watchdog's deadlines
 (:meth:`FollowerSupervisor.watchdog`), the observer-restart policy and the
-:class:`~wmr_formation_ros.diagnostics.Mode` reported in the diagnostics.  Log lines
+:class:`~wmr_formation_ros.interface.diagnostics.Mode` reported in the diagnostics.  Log lines
 are collected in :attr:`FollowerSupervisor.logs` (``(level, text)``) for the node to
 write.  The rules (docs/hardware.md, issue #5):
 
@@ -70,7 +70,7 @@ from .arming import ArmAnswer, Arming
 from ..core.formation_schedule import FormationSchedule
 from ..core.reference import ReferenceBuffer
 from ..core.timing import step_seconds, to_ns, to_s
-from ..diagnostics import Mode
+from ..interface.diagnostics import Mode
 
 FORMATION_KEYS = ('formation.rho', 'formation.theta')
 SCHEDULE_KEYS = FORMATION_KEYS + ('formation.transition_time',)

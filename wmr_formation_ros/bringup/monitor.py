@@ -10,9 +10,9 @@ The bringup's own rclpy node: progress display, controller-state collection, bag
 * collects every ``/<robot>/controller_state`` row, so that a run without a bag
   still has the controller's estimates, weights and commanded voltages
   (:meth:`Monitor.controller_states`);
-* with a bag (:class:`wmr_formation_ros.bag.BagWriter`) writes every contract topic
+* with a bag (:class:`wmr_formation_ros.records.bag.BagWriter`) writes every contract topic
   as received (serialized CDR, receive time as timestamp); a topic that a follower's
-  remap moved (``topics``, :func:`wmr_formation_ros.remaps.team_topics`) is
+  remap moved (``topics``, :func:`wmr_formation_ros.interface.remaps.team_topics`) is
   subscribed and recorded under its real name.
 
 :meth:`Monitor.followers_publishing` names what the bringup waits for before it starts
@@ -31,9 +31,9 @@ import time
 
 import numpy as np
 
-from .. import contract
-from ..diagnostics import INDEX, SIZE
-from ..remaps import robot_topics
+from ..interface import contract
+from ..interface.diagnostics import INDEX, SIZE
+from ..interface.remaps import robot_topics
 
 START_RESEND = 0.5   # s: repeat an unanswered ~/start request (idempotent)
 STATE_DEPTH = 1000   # reader history of a passive controller_state subscription
@@ -68,7 +68,7 @@ class Monitor:
         followers write their own records, ``state_record_dir``).
     topics : dict, optional
         ``{robot: {contract name: real topic}}``
-        (:func:`wmr_formation_ros.remaps.team_topics`): where the followers' remaps put
+        (:func:`wmr_formation_ros.interface.remaps.team_topics`): where the followers' remaps put
         their topics; subscribed and recorded under the real names.  Default: the
         contract names.
     pose_types : dict, optional
@@ -148,7 +148,7 @@ class Monitor:
     def subscribe(self, name):
         """Subscribe (raw: serialized CDR) to one of the contract topics."""
         from rclpy.qos import DurabilityPolicy, QoSProfile
-        from .qos import profile as rclpy_profile
+        from ..ros.qos import profile as rclpy_profile
         if name not in self.wanted:
             return
         topic = self.topics[name]
@@ -173,7 +173,7 @@ class Monitor:
 
     def start_simulator(self, stop, timeout=30.0):
         """Call the lockstep simulator's ``~/start`` and wait for the answer."""
-        from .team_arming import call_trigger
+        from ..ros.team_arming import call_trigger
         # a response can be lost while the server still discovers our reader (the request
         # started the run; a repeated one answers 'already running')
         call_trigger(self.node, contract.START_SERVICE, self.spin, timeout,

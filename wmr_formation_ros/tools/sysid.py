@@ -30,16 +30,16 @@ import tempfile
 import numpy as np
 import yaml
 
-from . import contract
-from .bag import (lockstep_voltages, parse_topic_flag, read_messages, read_series,
-                  read_tracks, topic_names)
-from .core import identification as ident
-from .core.checks import evaluate, parse_thresholds
-from .core.config import load_parameter_files, node_parameters, WILDCARD
-from .core.model import RobotParameters
-from .core.plant import PlantOptions
-from .core.simulation import follower_node, SIMULATOR_NODE
-from .diagnostics import INDEX, SIZE
+from ..core import identification as ident
+from ..core.checks import evaluate, parse_thresholds
+from ..core.config import load_parameter_files, node_parameters, WILDCARD
+from ..core.model import RobotParameters
+from ..core.plant import PlantOptions
+from ..core.simulation import follower_node, SIMULATOR_NODE
+from ..interface import contract
+from ..interface.diagnostics import INDEX, SIZE
+from ..records.bag import (lockstep_voltages, parse_topic_flag, read_messages, read_series,
+                           read_tracks, topic_names)
 
 HORIZONS = (0.5, 1.0, 5.0)
 SOURCES = ('pose', 'ground_truth')
@@ -264,7 +264,7 @@ def write_parameter_files(directory, bag, team_fit, team_model, per_robot):
 
 def plot_identification(path, fits, title):
     """Plot recorded vs simulated poses per robot (nominal and identified), and the errors."""
-    from .plotting import plt, save_figure
+    from ..records.plotting import plt, save_figure
     fig, axes = plt.subplots(len(fits), 2, figsize=(12, 4.5 * len(fits)), squeeze=False)
     for row, (name, (fit, nominal)) in enumerate(fits.items()):
         nominal_sim = ident.simulate_fit(fit, nominal)
@@ -483,7 +483,7 @@ def parity_report(series, info, merged, poses, plant_t0, horizons, files=()):
 
 def plot_parity(path, t, traces, title):
     """Position divergence with re-anchoring, per robot (rows) and horizon (columns)."""
-    from .plotting import plt, save_figure
+    from ..records.plotting import plt, save_figure
     robots = list(traces)
     horizons = list(traces[robots[0]]['nominal'])
     fig, axes = plt.subplots(len(robots), len(horizons), figsize=(4.5 * len(horizons),
@@ -579,7 +579,7 @@ def check_bag(bag, threshold_file, series=None, info=None, metrics=None):
         print(f'wmr-formation metrics: {threshold_file}: {exc}', file=sys.stderr)
         return 2
     if series is None:
-        from .core.metrics import compute_metrics
+        from ..core.metrics import compute_metrics
         series, info = read_series(bag)
         metrics = compute_metrics(series, info['robots'])
     verdicts = evaluate(thresholds, run_facts(bag, series, info, metrics), info['robots'])

@@ -5,30 +5,25 @@ Command line of wmr_formation_ros: offline tools, the ROS 2 team and its operato
 ``series.npz`` and the Fig. 5-style figure; ``reproduce`` runs the three scenarios
 with both controllers in the ``paper``, ``corrected`` and ``default`` variants and
 writes our numbers beside the paper's Table II; ``bench`` measures the simulator's speed.
-``run`` brings the team up over ROS 2 (:mod:`wmr_formation_ros.bringup`); ``plot``
+``run`` brings the team up over ROS 2 (:mod:`wmr_formation_ros.bringup.run`); ``plot``
 and ``metrics`` read a rosbag2 recording or a result directory
-(:mod:`wmr_formation_ros.bag`).
+(:mod:`wmr_formation_ros.records.bag`).
 """
 
 import argparse
 from concurrent.futures import ProcessPoolExecutor
 import json
-import math
 from pathlib import Path
-import re
 import sys
 import time
 
-from .core.config import (config_dir, load_parameter_files, resolve_config, scenario_files,
-                          VARIANTS)
-from .core.simulation import Scenario, simulate
-from .results import format_summary, PAPER_TABLE_II, save_run, TABLE_KEYS
-
-EXIT_USAGE = 2   # wrong arguments or an unusable parameter file (as argparse)
-
-
-class UsageError(Exception):
-    """A wrong argument or an unusable parameter file: one line, exit status 2."""
+from ..core.config import VARIANTS
+from ..core.simulation import Scenario, simulate
+from ..records.results import format_summary, PAPER_TABLE_II, save_run, TABLE_KEYS
+from ..tools.inputs import (_file_setting, _shipped, check_lab_files,  # noqa: F401
+                            check_parameter_files, config_error, EXIT_USAGE, FOREIGN_FILES,
+                            int_list, positive_float, positive_int,
+                            scenario_parameter_files, UsageError)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -36,122 +31,6 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message):
         self.exit(EXIT_USAGE, f'{self.prog}: error: {message}\n')
-
-
-def positive_float(text):
-    """Parse a finite number > 0 (argparse type)."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'not a number: {text!r}') from None
-    if not (math.isfinite(value) and value > 0.0):
-        raise argparse.ArgumentTypeError(f'must be a positive number, not {text}')
-    return value
-
-
-def positive_int(text):
-    """Parse an integer >= 1 (argparse type)."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'not an integer: {text!r}') from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f'must be at least 1, not {value}')
-    return value
-
-
-def int_list(text):
-    """Check a comma-separated list of integers >= 1 (argparse type); return it as text."""
-    values = [positive_int(part) for part in str(text).split(',') if part.strip()]
-    if not values:
-        raise argparse.ArgumentTypeError('needs at least one integer')
-    return ','.join(str(v) for v in values)
-
-
-def _file_setting(files, key):
-    """Return the last of ``files`` that sets parameter ``key`` (the one that counts)."""
-    found = None
-    for path in files:
-        try:
-            merged = load_parameter_files([path])
-        except Exception:  # noqa: B902 - reported by check_parameter_files
-            continue
-        if any(key in section for section in merged.values()):
-            found = resolve_config(path)
-    return found
-
-
-def config_error(exc, files=()):
-    """One-line message of a configuration error, naming the file that set the key."""
-    message = str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc)
-    match = re.search(r"parameter '([^']+)'", message)
-    where = _file_setting(files, match.group(1)) if match else None
-    return f'{where}: {message}' if where is not None else message
-
-
-# shipped, but parameters of other packages' nodes (controller_manager): always checked
-FOREIGN_FILES = frozenset({'ros2_control_example.yaml'})
-
-
-def _shipped(path):
-    """Whether ``path`` is one of the package's own parameter files (checked by the tests)."""
-    try:
-        path = Path(path).resolve()
-        return path.parent == config_dir().resolve() and path.name not in FOREIGN_FILES
-    except OSError:
-        return False
-
-
-def check_parameter_files(files, allow_unknown=False):
-    """
-    Refuse unreadable files, unknown keys and values of the wrong type (UsageError).
-
-    The shipped files are skipped (``test_shipped_parameter_files_are_valid`` checks
-    them): checking needs the nodes' declarations, i.e. importing rclpy (0.25 s of a
-    1 s ``simulate``).
-    """
-    files = [f for f in files if not _shipped(f)]
-    if not files:
-        return
-    from .ros.known import check_files
-    try:
-        warnings = check_files(files, allow_unknown)
-    except ValueError as exc:
-        raise UsageError(str(exc)) from None
-    for warning in warnings:
-        print(f'warning: {warning}', file=sys.stderr)
-
-
-def scenario_parameter_files(scenario, variant, extra, allow_unknown=False, simulator=True,
-                             duration=None):
-    """
-    Resolve and check the parameter files of a configuration; return them.
-
-    A lab file among them (``lab_file_version``, docs/lab_file.md) is checked as a team
-    on robots (:func:`.core.lab.check_lab`): ``simulator`` says whether initial poses
-    are needed, ``duration`` (s) how long the leader's path must stay in the arena.
-    """
-    try:
-        files = scenario_files(scenario, variant, extra)
-    except (FileNotFoundError, ValueError) as exc:
-        raise UsageError(str(exc)) from None
-    check_parameter_files(files, allow_unknown)
-    check_lab_files(files, simulator, duration)
-    return files
-
-
-def check_lab_files(files, simulator=True, duration=None):
-    """Refuse a lab file among ``files`` that misses a key or holds a wrong value (UsageError)."""
-    from .core.lab import check_lab, lab_files, LabFileError
-    labs = lab_files(files)
-    if not labs:
-        return
-    try:
-        merged = load_parameter_files(files)
-        for path in labs:
-            check_lab(path, merged, simulator=simulator, duration=duration)
-    except (LabFileError, ValueError, KeyError) as exc:
-        raise UsageError(str(exc.args[0]) if exc.args else str(exc)) from None
 
 
 def run_one(scenario, controller, variant, output, duration=None, seed=None, config=(),
@@ -202,7 +81,7 @@ def run_one(scenario, controller, variant, output, duration=None, seed=None, con
             'seed': int(sc.simulator_params()['sensor.seed'])}
     save_run(output, result.series, result.metrics, info)
     if figures:
-        from .plotting import plot_run
+        from ..records.plotting import plot_run
         plot_run(result.series, result.robots, Path(output) / 'fig5.png',
                  f'scenario {scenario}, {controller} controller, {variant} configuration')
     return result.metrics
@@ -210,9 +89,9 @@ def run_one(scenario, controller, variant, output, duration=None, seed=None, con
 
 def _check_scenario(scenario, controller=None, simulator=True):
     """Build what a run builds first, so that a bad value is refused before it starts."""
-    from .core.controllers import build_controller
-    from .core.leader import build_leader
-    from .core.simulation import World
+    from ..core.controllers import build_controller
+    from ..core.leader import build_leader
+    from ..core.simulation import World
     rho, theta = scenario.formation()
     for i, robot in enumerate(scenario.robots):
         build_controller(scenario.follower_params(robot), rho[i:i + 1], theta[i:i + 1],
@@ -300,13 +179,13 @@ def cmd_reproduce(args):
 
 def cmd_bench(args):
     """``wmr-formation bench``."""
-    from .bench import main as bench_main
+    from ..tools.bench import main as bench_main
     return bench_main(args)
 
 
 def _check_parts(options, robots):
     """Refuse unknown ``--only`` parts and remaps of robots not in the team (ValueError)."""
-    from .team import parse_remap, select_parts
+    from ..bringup.team import parse_remap, select_parts
     select_parts([], options.only, robots)
     for text in options.remaps:
         robot = parse_remap(text).robot
@@ -316,7 +195,7 @@ def _check_parts(options, robots):
 
 def cmd_run(args):
     """``wmr-formation run``."""
-    from .bringup import run, RunOptions
+    from ..bringup.run import run, RunOptions
     files = scenario_parameter_files(args.config, args.variant, args.params_file,
                                      args.allow_unknown_keys, simulator=not args.no_simulator,
                                      duration=args.duration)
@@ -340,8 +219,8 @@ def cmd_run(args):
 
 def cmd_plot(args):
     """``wmr-formation plot``."""
-    from .bag import load_any
-    from .plotting import plot_overview, plot_run
+    from ..records.bag import load_any
+    from ..records.plotting import plot_overview, plot_run
     try:
         series, robots, title = load_any(args.source)
     except (FileNotFoundError, ValueError, KeyError) as exc:
@@ -362,8 +241,8 @@ def cmd_plot(args):
 
 def cmd_metrics(args):
     """``wmr-formation metrics``."""
-    from .bag import read_series
-    from .core.metrics import compute_metrics
+    from ..core.metrics import compute_metrics
+    from ..records.bag import read_series
     if not (Path(args.bag) / 'metadata.yaml').exists():
         raise UsageError(f'{args.bag}: not a rosbag2 directory (no metadata.yaml)')
     try:
@@ -372,7 +251,7 @@ def cmd_metrics(args):
         raise UsageError(str(exc.args[0] if isinstance(exc, KeyError) else exc)) from None
     metrics = compute_metrics(series, info['robots'])
     if args.check:   # verdicts only (the metrics still go to --output)
-        from .sysid import check_bag
+        from ..tools.sysid import check_bag
         if args.output:
             Path(args.output).write_text(json.dumps(metrics, indent=2) + '\n')
         return check_bag(args.bag, args.check, series, info, metrics)
@@ -492,12 +371,12 @@ def build_parser():
                    help='print pass/fail against the thresholds in FILE (core/checks.py); '
                    'exit status 1 if any fails')
     p.set_defaults(func=cmd_metrics)
-    from .sysid import register as register_identification
+    from ..tools.sysid import register as register_identification
     register_identification(sub)   # identify, parity
-    from . import robustness, tuning   # their heavy imports happen only when they run
+    from ..tools import robustness, tuning   # their heavy imports happen only when they run
     tuning.register(sub)
     robustness.register(sub)
-    from . import team_control   # arm, stop, start, status, heartbeat (rclpy only when run)
+    from ..tools import team_control   # arm, stop, start, status, heartbeat (rclpy when run)
     team_control.register(sub)
     return parser
 

@@ -12,7 +12,7 @@ Each follower publishes, once per processed pose:
   pose or the reference is rejected or missing), key-values :data:`DIAGNOSTIC_KEYS`.
 
 :func:`pack_state` builds the array, :func:`unpack_state` reads it back; the bag
-tools (:mod:`wmr_formation_ros.bag`) turn the rows into the series of
+tools (:mod:`wmr_formation_ros.records.bag`) turn the rows into the series of
 :func:`wmr_formation_ros.core.simulation.simulate`.
 """
 
@@ -135,7 +135,7 @@ def state_at(rows, stamps_ns, tolerance_ns=1000):
         row not after each step; NaN before the first row.
 
     """
-    from .core.reference import hold_index
+    from ..core.reference import hold_index
     rows = np.asarray(rows, dtype=float).reshape(-1, SIZE)
     stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
     order = np.argsort(rows[:, INDEX['t']], kind='stable')

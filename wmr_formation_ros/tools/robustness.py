@@ -26,11 +26,11 @@ import time
 import numpy as np
 import yaml
 
-from .core import batch
-from .core.config import resolve_config, scenario_files
-from .core.lab import lab_version
-from .core.perturb import perturbed_plant, PLANT_FACTORS
-from .core.simulation import Scenario
+from ..core import batch
+from ..core.config import resolve_config, scenario_files
+from ..core.lab import lab_version
+from ..core.perturb import perturbed_plant, PLANT_FACTORS
+from ..core.simulation import Scenario
 
 RUN_METRICS = ('rms_e1', 'rms_e2', 'rms_e_window', 'max_e_window', 'rms_e_last', 'max_e_last',
                'rms_u1', 'rms_u2', 'max_abs_u_commanded_late', 'saturated_share',
@@ -281,7 +281,7 @@ def register(sub):
 
 def cmd_robustness(args):
     """``wmr-formation robustness``."""
-    from .cli import check_lab_files, check_parameter_files, UsageError
+    from .inputs import check_lab_files, check_parameter_files, UsageError
     try:
         spec = load_study(args.distribution, args.lab_distribution, args.params_file)
         check_parameter_files(spec['params_file'])

@@ -3,19 +3,19 @@
 
 :class:`RunOptions` says what to run; :func:`run` does it in three steps:
 
-1. :func:`prepare` -- the team (:func:`wmr_formation_ros.team.team_specs`), grown to
+1. :func:`prepare` -- the team (:func:`wmr_formation_ros.bringup.team.team_specs`), grown to
    ``followers`` if asked (a parameter file written into the output directory);
-2. :func:`run_team` -- one process per node (:mod:`wmr_formation_ros.processes`): with
+2. :func:`run_team` -- one process per node (:mod:`wmr_formation_ros.bringup.processes`): with
    the simulator on an isolated ROS domain (a free random ``ROS_DOMAIN_ID`` in 1..101
    unless given, ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``), without it on the
-   caller's network (:mod:`wmr_formation_ros.network`; printed either way); with
-   ``only`` a part of the team (:func:`wmr_formation_ros.team.select_parts`, the rest
+   caller's network (:mod:`wmr_formation_ros.bringup.network`; printed either way); with
+   ``only`` a part of the team (:func:`wmr_formation_ros.bringup.team.select_parts`, the rest
    runs elsewhere in the same domain); without simulator the followers are armed
    once every one is ready (:func:`wmr_formation_ros.ros.team_arming.arm_team`);
    watched by the bringup's own node (the ``recorder`` part)
-   (:class:`wmr_formation_ros.ros.monitor.Monitor`: progress, controller states,
+   (:class:`wmr_formation_ros.bringup.monitor.Monitor`: progress, controller states,
    optional rosbag2 recording; topics that ``--remap`` moved are watched and recorded
-   under their real names, :mod:`wmr_formation_ros.remaps`, and the bag's team info
+   under their real names, :mod:`wmr_formation_ros.interface.remaps`, and the bag's team info
    maps every contract name to the recorded one).  At the end (the simulator reached
    ``duration``, the wall-clock ``duration`` passed without simulator, or Ctrl-C) every child gets
    SIGINT (followers publish zero voltages, the simulator writes its record), then
@@ -37,18 +37,18 @@ import signal
 import sys
 import time
 
-from . import contract
-from .bag import BagWriter, read_series, team_info
-from .core.metrics import compute_metrics
-from .diagnostics import read_state_records, state_at
 from .network import network_env
 from .processes import node_command, NodeProcess, stop_processes
-from .remaps import team_topics
-from .results import format_summary, save_run
 from .team import GUARD, load, RECORDER, replicated_file, select_parts, team_specs, VISUALIZER
+from ..core.metrics import compute_metrics
+from ..interface import contract
+from ..interface.diagnostics import read_state_records, state_at
+from ..interface.executors import EXECUTORS
+from ..interface.remaps import team_topics
+from ..records.bag import BagWriter, read_series, team_info
+from ..records.results import format_summary, save_run
 
 VARIANTS = ('paper', 'corrected', 'default')   # core.config.VARIANTS
-EXECUTORS = ('events', 'single')
 
 
 @dataclass
@@ -90,7 +90,7 @@ class RunOptions:
         Parts of the team to start here (``simulator``, ``leader``, ``recorder``,
         ``visualizer``, robot names); empty: all.  Needs real time.
     remaps : tuple of str
-        Per-robot remaps ``ROBOT:FROM:=TO`` (:func:`wmr_formation_ros.team.parse_remap`).
+        Per-robot remaps ``ROBOT:FROM:=TO`` (:func:`wmr_formation_ros.bringup.team.parse_remap`).
     arm : bool
         Without simulator, arm every follower once all are ready (needs the recorder).
     arm_timeout : float
@@ -272,7 +272,7 @@ def run_team(options, team, env, network, bag=None, stream=sys.stdout):
           f'{network.describe()}; logs in {log_dir}', file=stream, flush=True)
     if not options.recorder:
         return _run_part(options, team, env, log_dir, domain_id, stream)
-    from .ros.monitor import Monitor
+    from .monitor import Monitor
     stop = {'count': 0}
 
     def on_signal(_signum, _frame):
@@ -299,7 +299,7 @@ def run_team(options, team, env, network, bag=None, stream=sys.stdout):
         children += [_start(spec, env, log_dir) for spec in last]
         _wait_for(monitor, children, [contract.REFERENCE.name], stop)
         if not options.simulator and options.arm:
-            from .ros.team_arming import arm_team, release_team
+            from ..ros.team_arming import arm_team, release_team
             if any(s.executable == GUARD for s in team.specs):
                 # the guard starts with the team stop latched (issue #19)
                 answer = release_team(monitor.node, monitor.spin, options.arm_timeout,
@@ -310,7 +310,7 @@ def run_team(options, team, env, network, bag=None, stream=sys.stdout):
             arm_team(monitor.node, robots, monitor.spin, options.arm_timeout,
                      lambda: bool(stop['count']))
             if options.start_leader:
-                from .ros.team_arming import call_trigger
+                from ..ros.team_arming import call_trigger
                 call_trigger(monitor.node, '/virtual_leader/start', monitor.spin, 30.0)
                 print('every follower armed; leader started', file=stream, flush=True)
             else:
@@ -412,7 +412,7 @@ def team_series(team, states):
     ``states`` is ``{robot: (M, SIZE) controller-state rows}``; each robot's rows are
     matched to the record's steps by stamp.
     """
-    from .ros.record import read_record
+    from ..interface.record import read_record
     series = read_record(team.record_npz, *team.formation())
     series.pop('robots', None)
     for i, robot in enumerate(team.robots):
@@ -439,7 +439,7 @@ def report(options, team, outcome, series, stream=sys.stdout):
         'bag': str(options.record) if options.record is not None else None,
         'interrupted': outcome.interrupted}
     save_run(options.output_dir, series, metrics, run_info)
-    from .plotting import plot_overview, plot_run
+    from ..records.plotting import plot_overview, plot_run
     title = f'{options.config} ({options.variant}) over ROS 2, {options.mode}'
     plot_run(series, robots, options.output_dir / 'fig5.png', title)
     plot_overview(series, robots, options.output_dir / 'overview.png', title)

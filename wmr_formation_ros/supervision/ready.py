@@ -12,7 +12,7 @@ and keeps holding; followers that become ready later still start the team).
 
 from enum import Enum
 
-from ..diagnostics import Mode, status_name
+from ..interface.diagnostics import Mode, status_name
 
 READY_STATES = frozenset({Mode.RUNNING.value, Mode.SATURATING.value})
 

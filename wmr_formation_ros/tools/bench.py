@@ -17,12 +17,12 @@ import timeit
 
 import numpy as np
 
-from .core import batch
-from .core import kernel as K
-from .core.controllers import build_controller
-from .core.leader import build_leader
-from .core.simulation import Scenario, simulate, World
-from .core.timing import to_ns
+from ..core import batch
+from ..core import kernel as K
+from ..core.controllers import build_controller
+from ..core.leader import build_leader
+from ..core.simulation import Scenario, simulate, World
+from ..core.timing import to_ns
 
 
 REPLICA_SPACING = 1e-3   # m between copies of Scenario 1's team in the scaling runs

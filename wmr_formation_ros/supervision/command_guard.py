@@ -48,7 +48,7 @@ import numpy as np
 
 from .validation import BurstLog, check_voltage_command
 from ..core.timing import to_ns, to_s
-from ..diagnostics import ERROR, OK, WARN
+from ..interface.diagnostics import ERROR, OK, WARN
 
 WHEEL_JOINTS = ('right_wheel_joint', 'left_wheel_joint')   # default joint_names
 INPUTS = ('stamped', 'unstamped')                         # values of parameter 'input'

@@ -50,12 +50,12 @@ import time
 import numpy as np
 import yaml
 
-from .core import batch
-from .core.config import load_parameter_files, resolve_config
-from .core.controllers import build_gains, ProposedGains
-from .core.lab import lab_version
-from .core.perturb import perturbed_plant, sample_factors
-from .core.simulation import LEADER_NODE, Scenario
+from ..core import batch
+from ..core.config import load_parameter_files, resolve_config
+from ..core.controllers import build_gains, ProposedGains
+from ..core.lab import lab_version
+from ..core.perturb import perturbed_plant, sample_factors
+from ..core.simulation import LEADER_NODE, Scenario
 
 INFEASIBLE = 1.0e6
 LAB_TEMPLATE = 'tuning_lab'
@@ -594,8 +594,8 @@ def _figures(space, history, best, output):
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
-    from .core.simulation import simulate
-    from .plotting import plot_run
+    from ..core.simulation import simulate
+    from ..records.plotting import plot_run
 
     gens = history['generations']
     fig, ax = plt.subplots(figsize=(6, 4))
@@ -684,11 +684,11 @@ def cmd_tune(args):
         print(f'wmr-formation tune: error: --budget must be > 0 minutes, not {args.budget}',
               file=sys.stderr)
         return 2
-    from .cli import UsageError
+    from .inputs import UsageError
     try:
         space = load_space(args.space, args.lab_space, args.params_file, overrides)
         if space.cases and lab_version(resolve_config(args.space)) is not None:
-            from .cli import check_parameter_files
+            from .inputs import check_parameter_files
             check_parameter_files([resolve_config(args.space)] + list(args.params_file))
             _check_lab_cases(space)
         Evaluator(space)   # builds every case: a bad lab file fails here, not mid-run
@@ -703,8 +703,8 @@ def cmd_tune(args):
 
 def _check_lab_cases(space):
     """Check every lab file among the cases as a simulated run (core/lab.py)."""
-    from .core.config import scenario_files
-    from .core.lab import check_lab
+    from ..core.config import scenario_files
+    from ..core.lab import check_lab
     for case in space.cases:
         path = resolve_config(case.scenario) if not str(case.scenario).isdigit() else None
         if path is not None and lab_version(path) is not None:

@@ -1,7 +1,7 @@
 """
 Node processes of a team: isolated ROS domain, environment, start, stop (no ROS import).
 
-Shared by ``wmr-formation run`` (:mod:`wmr_formation_ros.bringup`), the ROS
+Shared by ``wmr-formation run`` (:mod:`wmr_formation_ros.bringup.run`), the ROS
 benchmarks (``benchmarks/harness.py``) and the tests (``test/conftest.py``):
 
 * :func:`free_domain_id` -- a random ``ROS_DOMAIN_ID`` in 1..101 that no local DDS
@@ -21,10 +21,11 @@ import subprocess
 import sys
 import time
 
+from ..interface.executors import EXECUTOR_ENV
+
 PACKAGE = 'wmr_formation_ros'
 DOMAIN_RANGE = (1, 101)
 STOP_TIMEOUT = 8.0     # s between SIGINT and SIGTERM, and between SIGTERM and SIGKILL
-EXECUTOR_ENV = 'WMR_FORMATION_EXECUTOR'   # read by ros.runtime.executor_kind
 
 
 def domain_is_free(domain_id):

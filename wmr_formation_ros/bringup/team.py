@@ -1,7 +1,7 @@
 """
 Team composition of a formation run: which node processes, with which parameters.
 
-One source of truth for ``wmr-formation run`` (:mod:`wmr_formation_ros.bringup`) and
+One source of truth for ``wmr-formation run`` (:mod:`wmr_formation_ros.bringup.run`) and
 ``launch/formation.launch.py``: :func:`team_specs` turns a configuration (a shipped
 scenario ``1``/``2``/``3``, a scenario name or a scenario parameter file, in the
 ``paper`` or ``default`` variant, plus extra parameter files) into an ordered list of
@@ -24,7 +24,7 @@ scenario ``1``/``2``/``3``, a scenario name or a scenario parameter file, in the
   ``follower_controller`` process each;
 * ``remaps`` (:func:`parse_remap`, e.g. ``follower_1:pose:=/vrpn_mocap/robot1/pose``)
   remap one topic of one follower (in a ``follower_team`` process: of that node only);
-  the visualizer gets the same topics (:mod:`wmr_formation_ros.remaps`);
+  the visualizer gets the same topics (:mod:`wmr_formation_ros.interface.remaps`);
 * hardware with an arena (a lab file, docs/lab_file.md): also the ``team_guard``
   (issue #19), which starts with the team stop latched; the bringup releases it
   (``/team/release``) before it arms the followers;
@@ -36,11 +36,11 @@ scenario ``1``/``2``/``3``, a scenario name or a scenario parameter file, in the
 from dataclasses import dataclass, field
 import json
 
-from . import contract
-from .core.config import scenario_files, WILDCARD
-from .core.simulation import Scenario
 from .processes import node_command, PACKAGE
-from .remaps import observer_remaps, parse_remap, Remap, team_topics
+from ..core.config import scenario_files, WILDCARD
+from ..core.simulation import Scenario
+from ..interface import contract
+from ..interface.remaps import observer_remaps, parse_remap, Remap, team_topics
 
 VISUALIZER = 'formation_visualizer'
 TEAM = 'follower_team'
@@ -192,7 +192,7 @@ def replicated_file(config, n_robots, path, variant='default', extra=()):
     follower ``j mod N``, shifted by 2 m per copy).  Returns ``path``.
     """
     import yaml
-    from .core.simulation import follower_node, SIMULATOR_NODE
+    from ..core.simulation import follower_node, SIMULATOR_NODE
     _files, scenario = load(config, variant, extra)
     team = scenario.replicated(int(n_robots))
     sim = {k: v for k, v in team.merged.get(SIMULATOR_NODE, {}).items()

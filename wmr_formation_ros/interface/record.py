@@ -14,6 +14,7 @@ such as the controllers' internal estimates, is NaN) so that
 
 import numpy as np
 
+from .diagnostics import SERIES_FIELDS
 from ..core.metrics import compute_metrics
 from ..core.reference import held_references
 from ..core.series import derive, unknown
@@ -89,7 +90,9 @@ def read_record(path, rho, theta):
               'pose_measured': record['pose_measured'], 'v': v, 'u': record['u'],
               'leader': leader, 'leader_dot': leader_dot, 'leader_ddot': leader_ddot}
     series.update(derive(pose, v, leader, rho, theta))
-    series.update(unknown(*record['u'].shape[:2]))
+    # the controllers' signals a controller_state row carries (no error_signal: the column
+    # is absent rather than all NaN, issue #20); filled from the states by the bringup
+    series.update(unknown(*record['u'].shape[:2], keys=tuple(SERIES_FIELDS)))
     series['robots'] = [str(r) for r in record['robots']]
     return series
 

@@ -32,13 +32,13 @@ import time
 import numpy as np
 import yaml
 
-from . import contract
-from .core.geometry import quaternion_to_yaw
-from .core.reference import held_references, hold_index
-from .core.series import derive, unknown
-from .core.timing import stamp_ns
-from .diagnostics import INDEX, SIZE, state_at
-from .remaps import parse_remap, robot_topics
+from ..core.geometry import quaternion_to_yaw
+from ..core.reference import held_references, hold_index
+from ..core.series import derive, unknown
+from ..core.timing import stamp_ns
+from ..interface import contract
+from ..interface.diagnostics import INDEX, SERIES_FIELDS, SIZE, state_at
+from ..interface.remaps import parse_remap, robot_topics
 
 TEAM_KEY = 'wmr_formation_ros/team'
 
@@ -49,7 +49,7 @@ def team_info(config, variant, files, robots, rho, theta, mode, simulator, durat
     JSON-able description of a team, stored in the bag's ``custom_data``.
 
     ``topics`` is ``{robot: {contract name: recorded topic}}``
-    (:func:`wmr_formation_ros.remaps.team_topics`): a remapped topic is recorded under
+    (:func:`wmr_formation_ros.interface.remaps.team_topics`): a remapped topic is recorded under
     its real name, and the readers find it here (:func:`topic_names`); ``remaps`` the
     ``ROBOT:FROM:=TO`` texts the run was given.
     """
@@ -210,7 +210,7 @@ def read_series(path):
     pose = np.full((steps, n, 3), np.nan)
     v = np.full((steps, n, 2), np.nan)
     u = np.full((steps, n, 2), np.nan)
-    series = unknown(steps, n)
+    series = unknown(steps, n, keys=tuple(SERIES_FIELDS))   # what controller_state carries
     measured = np.full((steps, n, 3), np.nan)
     for i, robot in enumerate(robots):
         rows = base if i == 0 else samples(robot)
@@ -291,7 +291,7 @@ def topic_names(info, robot, pose_topics=None, voltage_topics=None):
     'wheel_voltages': ..}`` (what ``wmr-formation run`` records: the real names) or as
     remaps ``info['remaps'] = ['ROBOT:pose:=/TOPIC', ...]`` (the form of
     ``wmr-formation run --remap``, resolved as rcl does:
-    :func:`wmr_formation_ros.remaps.resolve`); ``topics`` wins.
+    :func:`wmr_formation_ros.interface.remaps.resolve`); ``topics`` wins.
     """
     info = info or {}
     remaps = [parse_remap(text) for text in info.get('remaps', []) or []]
