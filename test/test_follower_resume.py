@@ -149,3 +149,12 @@ def test_the_team_stop_disarms_and_refuses_arming_until_released(running):
     assert not f.sup.team_stop(False)
     assert f.step().action is Action.ZERO   # a release arms nobody
     assert f.sup.arm().success and f.step().action is Action.CONTROL
+
+
+def test_a_failsafe_before_the_first_control_is_no_resume():
+    f = Follower(armed=True)   # arm_on_start: the first reference comes 3 s late
+    f.silence(3000 * MS)
+    d = f.step()
+    # full authority and no re-approach at the first pose: the paper's transient
+    assert d.action is Action.CONTROL and d.authority == 1.0
+    assert f.sup.arming.reapproach is None and f.sup.arming.pending is None

@@ -34,7 +34,6 @@ was published; plus the actual tick periods.  Counting starts ``stats_skip`` s
 after every robot answered once (discovery is over).
 """
 
-import json
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -60,12 +59,13 @@ from ..ros.graph_report import QoSReports, status_array
 from ..ros.parameters import ParameterSet, Spec
 from ..ros.runtime import FormationNode, main_for
 from ..ros.specs import simulator_specs
+from ..supervision.lockstep import LockstepStepper
+from ..supervision.loop_stats import LoopStats
 from ..supervision.validation import BurstLog, clamp_voltages
 
 NAME = 'plant_simulator'
 MODES = ('realtime', 'lockstep')
 D, S = Parameter.Type.DOUBLE, Parameter.Type.STRING
-RESEND_NS = 200_000_000   # lockstep: re-send unanswered poses after 0.2 s
 
 
 class PlantSimulator(FormationNode):
@@ -136,14 +136,14 @@ class PlantSimulator(FormationNode):
                 **self.qos_reports.subscription_kwargs(contract.requested(contract.REFERENCE,
                                                                           lockstep)))
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.stats = _LoopStats(n, view['stats_skip']) \
+        self.stats = LoopStats(n, view['stats_skip']) \
             if view['stats_path'] and self.mode == 'realtime' else None
         self.wall_start = None
-        self.k = 0
-        self.awaiting = set()
-        self.deadline = None
+        self.stepper = None
         if self.mode == 'lockstep':
-            self.steps = int(round(self.duration * 1e9 / self.period_ns))
+            self.stepper = LockstepStepper(n, self.period_ns,
+                                           int(round(self.duration * 1e9 / self.period_ns)),
+                                           to_ns(view['lockstep_timeout']))
             self.clock_pub = self.create_publisher(ClockMsg, contract.CLOCK.name, qos.CLOCK_PUB)
             self.started = False
             self.start_requested = bool(self.params.view['autostart'])
@@ -177,10 +177,8 @@ class PlantSimulator(FormationNode):
             if self.logs[i].reject(self.steady.now().nanoseconds):
                 self.get_logger().warning(f'{self.robots[i]}: {exc}; braking (zero voltages)')
             self.u_hold[i] = 0.0
-        if self.mode == 'lockstep' and i in self.awaiting:
-            self.awaiting.discard(i)
-            if not self.awaiting:
-                self._advance_lockstep()
+        if self.stepper is not None and self.stepper.answered(i):
+            self._advance_lockstep()
 
     def _on_reference(self, msg):
         try:
@@ -227,40 +225,31 @@ class PlantSimulator(FormationNode):
                 self.wall_start = time.perf_counter()
                 self._publish_step()
             return
-        now = self.steady.now().nanoseconds
-        if self.awaiting and now > self.resend_at:
-            # a best-effort pose can be lost (typically right after discovery): re-send
-            # the same measurement; a follower that already answered ignores it
-            self.resend_at = now + RESEND_NS
-            for i in self.awaiting:
-                self.pose_pubs[i].publish(pose_to_msg(self.measured[i], self.k * self.period_ns,
-                                                      self.frame))
-        if self.awaiting and now > self.deadline:
-            missing = [self.robots[i] for i in sorted(self.awaiting)]
-            self.get_logger().warning(f'step {self.k}: no voltages from {missing} within '
-                                      f"{self.params.view['lockstep_timeout']} s; holding")
-            self.awaiting.clear()
+        tick = self.stepper.tick(self.steady.now().nanoseconds)
+        for i in tick.resend:   # the same measurement again (a lost best-effort pose)
+            self.pose_pubs[i].publish(pose_to_msg(self.measured[i], self.stepper.stamp_ns,
+                                                  self.frame))
+        if tick.timed_out:
+            missing = [self.robots[i] for i in tick.timed_out]
+            self.get_logger().warning(f'step {self.stepper.k}: no voltages from {missing} '
+                                      f"within {self.params.view['lockstep_timeout']} s; "
+                                      'holding')
             self._advance_lockstep()
 
     def _publish_step(self):
-        stamp = self.k * self.period_ns
+        stamp = self.stepper.begin(self.steady.now().nanoseconds)
         self.clock_pub.publish(clock_msg(stamp))
         self.p_before = self.world.plant.p.copy()
         self.v_before = self.world.plant.v.copy()
-        self.awaiting = set(range(len(self.robots)))
-        now = self.steady.now().nanoseconds
-        self.deadline = now + to_ns(self.params.view['lockstep_timeout'])
-        self.resend_at = now + RESEND_NS
         self.measured = self._publish(stamp)
 
     def _advance_lockstep(self):
         applied = self.world.advance(self.u_hold, self.period_ns * 1e-9)
-        stamp = self.k * self.period_ns
+        stamp = self.stepper.stamp_ns
         if self.recorder is not None:
             self.recorder.add(to_s(stamp), stamp, self.p_before, self.v_before, self.measured,
                               applied)
-        self.k += 1
-        if self.steps and self.k >= self.steps:
+        if self.stepper.advance():
             self.get_logger().info(f'duration {self.duration} s reached')
             self._log_speed()
             self.finish(0)
@@ -281,13 +270,14 @@ class PlantSimulator(FormationNode):
 
     def _log_speed(self):
         """Log the lockstep speed (steps, wall time, simulated s per wall s)."""
-        if self.wall_start is None or not self.k:
+        k = self.stepper.k
+        if self.wall_start is None or not k:
             return
         wall = time.perf_counter() - self.wall_start
-        sim = self.k * self.period_ns * 1e-9
+        sim = k * self.period_ns * 1e-9
         self.get_logger().info(
-            f'lockstep speed: {self.k} steps ({sim:.2f} s simulated) in {wall:.3f} s wall, '
-            f'{wall / self.k * 1e3:.3f} ms per step, {sim / wall:.2f} x real time')
+            f'lockstep speed: {k} steps ({sim:.2f} s simulated) in {wall:.3f} s wall, '
+            f'{wall / k * 1e3:.3f} ms per step, {sim / wall:.2f} x real time')
 
     def _on_realtime_tick(self):
         if self.stats is not None:
@@ -318,63 +308,6 @@ class PlantSimulator(FormationNode):
             self.recorder.save(self.record_path)
             self.get_logger().info(f'record of {len(self.recorder.rows)} steps written to '
                                    f'{self.record_path}')
-
-
-class _LoopStats:
-    """Realtime loop latency and missed control periods per robot (``stats_path``)."""
-
-    def __init__(self, n, skip_s):
-        self.start = None               # steady ns when every robot had answered once
-        self.seen = set()
-        self.skip_ns = int(skip_s * 1e9)
-        self.sent = [None] * n          # steady ns of robot i's newest pose publication
-        self.answered = [True] * n      # a voltage arrived since that publication
-        self.latency = [[] for _ in range(n)]
-        self.missed = [0] * n
-        self.periods = 0
-        self.ticks = []
-
-    def _counting(self, now):
-        return self.start is not None and now - self.start >= self.skip_ns
-
-    def tick(self):
-        """Close the previous control period of every robot (a new one starts)."""
-        now = time.monotonic_ns()
-        if self._counting(now):
-            if self.sent[0] is not None:
-                self.periods += 1
-                for i, ok in enumerate(self.answered):
-                    if not ok:
-                        self.missed[i] += 1
-            self.ticks.append(now)
-
-    def published(self, i):
-        """Note that robot ``i``'s pose is about to be published."""
-        self.sent[i] = time.monotonic_ns()
-        self.answered[i] = False
-
-    def answer(self, i):
-        """Count a valid voltage message of robot ``i`` (the first after its pose)."""
-        if self.answered[i] or self.sent[i] is None:
-            return
-        now = time.monotonic_ns()
-        self.answered[i] = True
-        if self.start is None:
-            self.seen.add(i)
-            if len(self.seen) == len(self.answered):
-                self.start = now
-        if self._counting(self.sent[i]):
-            self.latency[i].append(now - self.sent[i])
-
-    def save(self, path, robots):
-        """Write the statistics as JSON (latencies in microseconds)."""
-        data = {'robots': list(robots), 'periods': self.periods,
-                'missed': dict(zip(robots, self.missed)),
-                'latency_us': {r: [x / 1e3 for x in lat] for r, lat in
-                               zip(robots, self.latency)},
-                'tick_period_us': [(b - a) / 1e3 for a, b in zip(self.ticks, self.ticks[1:])]}
-        with open(path, 'w') as stream:
-            json.dump(data, stream)
 
 
 def main(args=None):

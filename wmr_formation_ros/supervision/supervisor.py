@@ -412,7 +412,10 @@ class FollowerSupervisor:
         # first pose: the observer starts as configured; after a gap it restarts on the
         # measurement (no peaking, no huge time step)
         dt = step_seconds(stamp_ns, prev) if self.started and not restart else 0.0
-        if self.failsafe is not None:   # a short fail-safe: ramp and re-approach again
+        if self.failsafe is not None and self.started:
+            # a short fail-safe of a running controller: ramp and re-approach again; before
+            # the first control (waiting for the first reference) nothing resumes, and a
+            # follower armed at start keeps the paper's transient
             self.arming.resume(f'resume after fail-safe ({self.failsafe})')
         elif restart and self.arming.pending is None:
             self.arming.jumped('restart after a gap')
