@@ -30,7 +30,11 @@ TRACKING_TOL = 0.05   # m on the rms error norm: two real-time runs differ by th
 # starts with the team stop latched and is released before the followers are armed
 TWO_ROBOTS = {'/**': {'ros__parameters': {'robots': ['follower_1', 'follower_2'],
                                           'reapproach_speed': 3.0, 'arm_ramp_time': 0.5,
-                                          'arena': {'x': [-40.0, 40.0], 'y': [-40.0, 40.0]}}}}
+                                          'arena': {'x': [-40.0, 40.0], 'y': [-40.0, 40.0]},
+                                          # the paper's robot (r = 0.25 m) re-approaches at
+                                          # 3 m/s here: a pose 81 ms after the last one moved
+                                          # 0.268 m, a "jump" for the default 2 m/s
+                                          'guard': {'max_speed': 6.0}}}}
 
 
 def two_robot_file(tmp_path):
