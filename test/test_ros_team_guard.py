@@ -252,22 +252,27 @@ def test_outside_the_arena_a_jump_and_a_tilted_pose_stop_the_team(team, case):
     t.restore()
 
 
+def _stops_after_a_time_out(t, last, timeout, latency, label, reason, refusal):
+    """Check the team stops, not before ``timeout`` after ``last()``, and refuses release."""
+    count = len(t.estop)
+    t.probe.spin_until(lambda: len(t.estop) > count and t.stopped(), 10, 'the stop')
+    waited = t.estop[-1][0] - last()
+    latency[label] = waited
+    assert waited >= timeout     # not before the time-out
+    assert reason in values(t.stop_status())['reason']
+    refused = t.call(t.release_client)
+    assert not refused.success and refusal in refused.message
+    t.restore()
+
+
 @pytest.mark.ros
 @pytest.mark.timeout(60)
 def test_a_silent_follower_stops_the_team_naming_it(team):
     _proc, t, latency = team
     t.restore()
     t.commanding.discard('r2')         # r2's follower crashed
-    count = len(t.estop)
-    t.probe.spin_until(lambda: len(t.estop) > count and t.stopped(), 10, 'the stop')
-    waited = t.estop[-1][0] - t.last_command['r2']
-    latency['silent (after the last command)'] = waited
-    assert waited >= COMMAND_TIMEOUT     # not before the time-out ...
-    reason = values(t.stop_status())['reason']
-    assert 'follower r2 silent' in reason
-    refused = t.call(t.release_client)
-    assert not refused.success and 'r2' in refused.message
-    t.restore()
+    _stops_after_a_time_out(t, lambda: t.last_command['r2'], COMMAND_TIMEOUT, latency,
+                            'silent (after the last command)', 'follower r2 silent', 'r2')
 
 
 @pytest.mark.ros
@@ -276,15 +281,9 @@ def test_a_lost_operator_heartbeat_stops_the_team(team):
     _proc, t, latency = team
     t.restore()
     t.heartbeat = False
-    count = len(t.estop)
-    t.probe.spin_until(lambda: len(t.estop) > count and t.stopped(), 10, 'the stop')
-    waited = t.estop[-1][0] - t.last_heartbeat
-    latency['heartbeat (after the last one)'] = waited
-    assert waited >= HEARTBEAT_TIMEOUT
-    assert 'operator heartbeat lost' in values(t.stop_status())['reason']
-    refused = t.call(t.release_client)
-    assert not refused.success and 'heartbeat' in refused.message
-    t.restore()
+    _stops_after_a_time_out(t, lambda: t.last_heartbeat, HEARTBEAT_TIMEOUT, latency,
+                            'heartbeat (after the last one)', 'operator heartbeat lost',
+                            'heartbeat')
 
 
 @pytest.mark.ros

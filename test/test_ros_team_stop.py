@@ -279,15 +279,21 @@ def test_a_team_stop_zeroes_every_motor_within_two_periods(team, name):
     _assert_stays_stopped(team, phase, stop)
 
 
+def _assert_motionless(team, robot, since, until):
+    """Every motor command of ``robot`` in ``(since, until]`` is zero (and there are some)."""
+    late = [u for ts, u in team.motor[robot] if since < ts <= until]
+    assert late and not any(np.any(u) for u in late), robot
+
+
+def _status_line(phase, name):
+    """Return the ``wmr-formation status`` line of ``name`` in a phase."""
+    return next(line for line in phase['status'].splitlines() if line.startswith(name))
+
+
 def _assert_stays_stopped(team, phase, stop):
-    for robot in ROBOTS:
-        late = [u for ts, u in team.motor[robot] if stop + ZERO_BOUND < ts
-                <= phase['t_inject'] + HOLD]
-        assert late and not any(np.any(u) for u in late), robot   # no motion until armed
-    status = phase['status']
-    for robot in ROBOTS:
-        line = next(line for line in status.splitlines() if line.startswith(robot))
-        assert 'armed=false' in line, line
+    for robot in ROBOTS:   # no motion until armed
+        _assert_motionless(team, robot, stop + ZERO_BOUND, phase['t_inject'] + HOLD)
+        assert 'armed=false' in _status_line(phase, robot)
     code, out = phase['start_refused']
     assert code != 0 and 'team stop is active' in out, out
 
@@ -296,13 +302,11 @@ def _assert_stays_stopped(team, phase, stop):
 @pytest.mark.timeout(400)
 def test_the_leader_pauses_when_one_follower_stops(team):
     phase = team.phases['disarm_one']
-    leader = next(line for line in phase['status'].splitlines()
-                  if line.startswith('virtual_leader'))
+    leader = _status_line(phase, 'virtual_leader')
     assert 'paused' in leader and 'follower_1 stopped' in leader, leader
     assert 'paused: follower_1 stopped' in team.logs['leader']
-    late = [u for ts, u in team.motor['follower_1']
-            if phase['t_inject'] + ZERO_BOUND < ts <= phase['t_inject'] + HOLD]
-    assert late and not any(np.any(u) for u in late)
+    _assert_motionless(team, 'follower_1', phase['t_inject'] + ZERO_BOUND,
+                       phase['t_inject'] + HOLD)
 
 
 @pytest.mark.ros
@@ -319,9 +323,8 @@ def test_wmr_formation_stop_stops_the_team(team):
     assert re.search(r'follower_1: (already )?disarmed', phase['events']['output'])
     returned = phase['events']['returned']
     for robot in ROBOTS:   # from the command's end through the hold: nothing moves
-        late = [u for ts, u in team.motor[robot] if returned < ts <= returned + HOLD]
-        assert late and not any(np.any(u) for u in late), robot
-        line = next(line for line in phase['status'].splitlines() if line.startswith(robot))
+        _assert_motionless(team, robot, returned, returned + HOLD)
+        line = _status_line(phase, robot)
         assert 'armed=false' in line and 'team_stop=true' in line, line
     code, out = phase['start_refused']
     assert code != 0 and 'team stop is active' in out, out
@@ -352,11 +355,9 @@ def test_a_restarted_leader_disarms_every_follower(team):
         latency = _zero_latency(team.motor[robot], killed, HOLD + 4.0)
         print(f'leader {robot}: motors at zero {latency * 1e3:.1f} ms after the leader died')
         assert latency <= REFERENCE_TIMEOUT + ZERO_BOUND
-        late = [u for ts, u in team.motor[robot]
-                if killed + REFERENCE_TIMEOUT + ZERO_BOUND < ts <= phase['t_inject'] + 4 + HOLD]
-        assert late and not any(np.any(u) for u in late), robot   # nothing drives again
-        line = next(line for line in phase['status'].splitlines() if line.startswith(robot))
-        assert 'armed=false' in line, line
+        _assert_motionless(team, robot, killed + REFERENCE_TIMEOUT + ZERO_BOUND,
+                           phase['t_inject'] + 4 + HOLD)   # nothing drives again
+        assert 'armed=false' in _status_line(phase, robot)
     assert 'disarmed' in team.logs['follower_1']
 
 

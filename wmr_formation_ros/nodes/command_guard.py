@@ -37,7 +37,7 @@ from ..ros import qos
 from ..ros.conversions import joint_state_to_voltages, voltages_to_msg
 from ..ros.graph_report import status_array
 from ..ros.parameters import ParameterSet
-from ..ros.runtime import FormationNode, main_for
+from ..ros.runtime import FormationNode, main_for, write_logs
 from ..ros.specs import guard_specs
 from ..supervision import command_guard as cg
 
@@ -112,12 +112,7 @@ class CommandGuardNode(FormationNode):
         self._flush()
 
     def _flush(self):
-        logger = self.get_logger()
-        for level, text in self.guard.take_logs():
-            if level == 'warning':   # one call site per severity
-                logger.warning(text)
-            else:
-                logger.info(text)
+        write_logs(self.get_logger(), self.guard.take_logs())
         if self.guard.take_state_change():
             self._publish_diagnostics()
 

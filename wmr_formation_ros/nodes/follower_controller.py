@@ -57,7 +57,7 @@ from ..ros.conversions import (diagnostic_msg, msg_to_pose, msg_to_reference, po
                                time_to_ns, voltages_to_joint_state, voltages_to_msg)
 from ..ros.graph_report import QoSReports
 from ..ros.parameters import ParameterSet
-from ..ros.runtime import error_message, FormationNode, main_for
+from ..ros.runtime import error_message, FormationNode, main_for, write_logs
 from ..ros.specs import follower_specs, MAX_POSE_AGE  # noqa: F401 - MAX_POSE_AGE: re-exported
 from ..supervision import validation as check
 from ..supervision.command_guard import check_joint_names
@@ -311,15 +311,7 @@ class FollowerController(FormationNode):
 
     def _flush(self):
         """Write the supervisor's log lines; diagnostics at once when the mode changed."""
-        logger = self.get_logger()
-        for level, text in self.sup.take_logs():
-            # one call site per severity (rclpy caches the severity of a call site)
-            if level == 'error':
-                logger.error(text)
-            elif level == 'warning':
-                logger.warning(text)
-            else:
-                logger.info(text)
+        write_logs(self.get_logger(), self.sup.take_logs())
         if self.sup.take_mode_change():
             self._publish_diagnostics()
 

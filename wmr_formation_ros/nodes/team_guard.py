@@ -33,7 +33,7 @@ from ..ros import qos
 from ..ros.conversions import pose_message, time_to_ns
 from ..ros.graph_report import QoSReports, status_array
 from ..ros.parameters import ParameterSet
-from ..ros.runtime import FormationNode, main_for
+from ..ros.runtime import FormationNode, main_for, write_logs
 from ..ros.specs import team_guard_specs
 from ..supervision import validation as check
 from ..supervision.team_guard import check_robots, GuardLimits, TeamGuard
@@ -163,15 +163,7 @@ class TeamGuardNode(FormationNode):
     # -- outputs ------------------------------------------------------------
     def _flush(self):
         """Write the guard's log lines; publish the latch and diagnostics on a change."""
-        logger = self.get_logger()
-        for level, text in self.guard.take_logs():
-            # one call site per severity (rclpy caches the severity of a call site)
-            if level == 'error':
-                logger.error(text)
-            elif level == 'warning':
-                logger.warning(text)
-            else:
-                logger.info(text)
+        write_logs(self.get_logger(), self.guard.take_logs())
         if self.published != self.guard.revision:
             stopped = self.guard.stopped
             if self._last_stopped != stopped:

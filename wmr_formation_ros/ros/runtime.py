@@ -75,6 +75,22 @@ class FormationNode(Node):
         """Last action before the node is destroyed (override; context still valid)."""
 
 
+def write_logs(logger, lines):
+    """
+    Write the ``(level, text)`` lines a ROS-free decision object collected to ``logger``.
+
+    ``error`` and ``warning`` as such, anything else as ``info``; one call site per
+    severity (rclpy caches the severity of a call site).
+    """
+    for level, text in lines:
+        if level == 'error':
+            logger.error(text)
+        elif level == 'warning':
+            logger.warning(text)
+        else:
+            logger.info(text)
+
+
 def error_message(exc):
     """Human-readable message of a configuration error (KeyError unquoted)."""
     if isinstance(exc, KeyError) and exc.args:
