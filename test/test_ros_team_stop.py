@@ -92,8 +92,10 @@ class Team:
         return self.procs[name]
 
     def follower(self, robot, tag=None):
+        # a restarted follower starts niced: on robots it has its own computer; here its
+        # start-up (~1.5 s of CPU) once delayed the crashed robot's command guard by 1 s
         return self.start(tag or robot, 'follower_controller',
-                          ['-r', f'__ns:=/{robot}', *self.files])
+                          ['-r', f'__ns:=/{robot}', *self.files], nice=10 if tag else 0)
 
     def leader(self, tag='leader'):
         return self.start(tag, 'virtual_leader', [*self.files, '-p', 'autostart:=false'])
