@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from wmr_formation_ros.core.formation_schedule import (evaluate, FormationSchedule, peak_rates,
-                                                       quintic)
+                                                       quintic, sample_formation,
+                                                       ScheduledChanges)
 
 
 def test_quintic_meets_its_boundary_conditions():
@@ -59,3 +60,48 @@ def test_idle_schedule_gives_the_exact_values_and_zero_rates():
 def test_non_positive_duration_is_refused():
     with pytest.raises(ValueError, match='transition_time'):
         FormationSchedule(1.0, 0.0).plan(2.0, 0.0, 0.0, 0.0)
+
+
+def test_sampled_formation_equals_stepping_the_schedule():
+    """The vectorized samples equal apply_due + sample at every time (what a node does)."""
+    changes = ScheduledChanges([1.0, 2.5, 10.0], [1.5, 2.0, 1.0], [0.5, -0.5, 0.2], 3.0)
+    t = np.arange(800) * 0.02
+    rows = sample_formation(1.5, -0.7, changes, t)
+    schedule = FormationSchedule(1.5, -0.7)
+    for k, tk in enumerate(t):
+        changes.apply_due(schedule, tk)
+        q, rates = schedule.sample(tk)
+        np.testing.assert_array_equal(rows[k], np.concatenate([q, rates]))
+    assert rows[0, 1] == -0.7 and np.all(rows[:50, 2:] == 0.0)   # nothing before 1 s
+    np.testing.assert_array_equal(rows[-1], [1.0, 0.2, 0.0, 0.0, 0.0, 0.0])
+
+
+def test_a_change_starts_at_its_own_time_whatever_the_samples():
+    """A change at 1.01 s sampled every 20 ms starts at 1.01 s, not at the next sample."""
+    changes = ScheduledChanges([1.01], [2.0], [0.3], 2.0)
+    rows = sample_formation(1.5, 0.0, changes, np.array([1.02, 2.0, 3.0, 3.02]))
+    schedule = FormationSchedule(1.5, 0.0)
+    schedule.apply(schedule.plan(2.0, 0.3, 1.01, 2.0), 2.0, 0.3, 1.01, 2.0)
+    for row, t in zip(rows, (1.02, 2.0, 3.0, 3.02)):
+        q, rates = schedule.sample(t)
+        np.testing.assert_allclose(row, np.concatenate([q, rates]), atol=1e-15)
+    np.testing.assert_array_equal(rows[-1], [2.0, 0.3, 0, 0, 0, 0])
+
+
+@pytest.mark.parametrize('times, rho, theta, name', [
+    ([1.0, 0.5], [1.5, 1.5], [0.1, 0.2], 'formation.changes.time'),
+    ([1.0], [1.5, 2.0], [0.1], 'formation.changes.rho'),
+    ([1.0], [-1.5], [0.1], 'formation.rho'),
+    ([1.0], [1.5], [2.0], 'formation.theta'),
+])
+def test_bad_changes_are_refused_naming_the_parameter(times, rho, theta, name):
+    with pytest.raises(ValueError, match=name):
+        ScheduledChanges(times, rho, theta, 3.0)
+
+
+def test_no_changes_from_a_view_without_them():
+    assert len(ScheduledChanges.from_params({'formation.rho': 1.0})) == 0
+    view = {'formation.changes.time': [2.0], 'formation.changes.rho': [1.0],
+            'formation.changes.theta': [0.1], 'formation.transition_time': 4.0}
+    changes = ScheduledChanges.from_params(view)
+    assert len(changes) == 1 and changes.duration == 4.0
