@@ -31,14 +31,21 @@ SIGNATURES = {
     'plant_advance': [A2, A2, A2, A2, 'f8', 'i8', 'f8', 'b1'],
     # c, p0, u0, u1, nsteps, dts, rk4, out
     'leader_trajectory': [A2, A2, 'f8', 'f8', I1, A1, 'b1', A2],
+    # inp, out, gains, safety, nb, n_nb, info
+    'safety_step': [A2, A2, A2, A2, A3, I1, A2],
     # k0, k1, period, plant_nsteps, plant_dt, rk4, t_plant, world, ref, noise,
     # noise_scale, delay, drop, gains, form, centers, inv_width, mode, coeffs,
     # p, v, u_hold, dt_acc, hist, state, flags, w, inp, out, windows, acc, record,
     # rec_pose, rec_meas, rec2
     'run_batch_serial': ['i8', 'i8', 'f8', 'i8', 'f8', 'b1', A1, I1, A3, A3,
-                         A2, I1, B2, A2, A2, A2, A3, 'i8', A2,
+                         A2, I1, B2, A2, A3, A2, A3, 'i8', A2,
                          A2, A2, A2, A1, A3, A2, B2, A3, A2, A2, A2, A2, 'b1',
                          A3, A3, A4],
+    # run_batch_serial's, then offsets, safety, trk, nb, n_nb, info, rec_safe
+    'run_team_serial': ['i8', 'i8', 'f8', 'i8', 'f8', 'b1', A1, I1, A3, A3,
+                        A2, I1, B2, A2, A3, A2, A3, 'i8', A2,
+                        A2, A2, A2, A1, A3, A2, B2, A3, A2, A2, A2, A2, 'b1',
+                        A3, A3, A4, I1, A2, A3, A3, I1, A2, A3],
 }
 MODULE = '_kernel_aot'
 

@@ -160,6 +160,7 @@ class ControlOutput:
     error_signal: np.ndarray   # (N, 2) e_f_hat (29) or z_2_hat (60)
     w_norm: np.ndarray         # (N, 2) ||w_1_hat||, ||w_2_hat||
     alpha_m: np.ndarray        # (N, 2) alpha_M_hat
+    v_dot: np.ndarray = None   # (N, 2) the law's intended v_dot (the safety filter's start)
 
 
 def matvec(A, x):
@@ -407,7 +408,7 @@ class FormationController:
         return ControlOutput(u=out[:, 0:2], u_commanded=out[:, 2:4], z=out[:, 4:6],
                              e=out[:, 6:8], z_dot_hat=out[:, 8:10], v_hat=out[:, 10:12],
                              error_signal=out[:, 12:14], w_norm=out[:, 14:16],
-                             alpha_m=self.alpha.copy())
+                             alpha_m=self.alpha.copy(), v_dot=out[:, 16:18])
 
     # ---- the readable numpy reference --------------------------------------------------------
 
@@ -427,7 +428,8 @@ class FormationController:
         for obj, name, rows in saved:
             getattr(obj, name)[bad] = rows
         out.u[bad] = 0.0
-        for arr in (out.u_commanded, out.z, out.e, out.z_dot_hat, out.v_hat, out.error_signal):
+        for arr in (out.u_commanded, out.z, out.e, out.z_dot_hat, out.v_hat, out.error_signal,
+                    out.v_dot):
             arr[bad] = np.nan
         out.alpha_m[bad] = self.alpha[bad]
         out.w_norm[bad] = np.linalg.norm(self.w[bad], axis=2)
@@ -495,7 +497,7 @@ class FormationController:
     def _network_signal(self, signal):
         return signal
 
-    def _finish(self, u_cmd, z, e, z_dot_hat, v_hat, signal):
+    def _finish(self, u_cmd, z, e, z_dot_hat, v_hat, signal, v_dot):
         lim = self.table[:, K.G_VLIM][:, None]
         u = np.minimum(np.maximum(u_cmd, -lim), lim)
         finite = np.isfinite(u_cmd).all(axis=1)
@@ -503,7 +505,7 @@ class FormationController:
         w = self.w
         return ControlOutput(u=u, u_commanded=u_cmd, z=z, e=e, z_dot_hat=z_dot_hat, v_hat=v_hat,
                              error_signal=signal, w_norm=np.sqrt(np.sum(w * w, axis=2)),
-                             alpha_m=self.alpha.copy())
+                             alpha_m=self.alpha.copy(), v_dot=v_dot)
 
     def _law(self, pose, ref, dt):
         raise NotImplementedError
@@ -537,7 +539,7 @@ class ProposedController(FormationController):
         ig = t[:, K.G_IG00:K.G_IG11 + 1].reshape(-1, 2, 2)
         u_cmd = matvec(ig @ Jinv, eta - a)                       # (13), D_hat^{-1}(eta - L_f^2 h)
         self._adapt(xi, ef_hat, H, dt)                           # (31), (32)
-        return self._finish(u_cmd, z, e, z_dot_hat, v_hat, ef_hat)
+        return self._finish(u_cmd, z, e, z_dot_hat, v_hat, ef_hat, matvec(Jinv, eta - a))
 
     def _network_signal(self, signal):
         if self.rbf.code != K.INPUT_BODY:
@@ -567,7 +569,9 @@ class ComparisonController(FormationController):
         generalized = np.stack([nu[:, 0] + nu[:, 1] / b, nu[:, 0] - nu[:, 1] / b], axis=-1)
         u_cmd = np.where(t[:, [K.G_GENERALIZED]] != 0.0, generalized, nu)
         self._adapt(xi, z2_hat, H, dt)
-        return self._finish(u_cmd, z, z1, z_dot_hat, v_hat, z2_hat)
+        ig = t[:, K.G_IG00:K.G_IG11 + 1].reshape(-1, 2, 2)
+        return self._finish(u_cmd, z, z1, z_dot_hat, v_hat, z2_hat,
+                            np.linalg.solve(ig, u_cmd[..., None])[..., 0])   # A u, A = IG^-1
 
 
 CONTROLLER_CLASSES = {'proposed': ProposedController, 'comparison': ComparisonController}

@@ -65,8 +65,16 @@ N_IN = 10      # pose (3), reference (6), dt
 N_FORM = 6     # rho, theta, rho_dot, theta_dot, rho_ddot, theta_ddot
 S_PI1, S_PI2, S_HEADING, S_ALPHA = 0, 2, 4, 5
 N_STATE = 7    # pi_1 (2), pi_2 (2), unwrapped heading, alpha_M_hat (2)
-O_U, O_UCMD, O_Z, O_E, O_ZDOT_HAT, O_V_HAT, O_SIGNAL, O_WNORM = range(0, 16, 2)
-N_OUT = 16
+O_U, O_UCMD, O_Z, O_E, O_ZDOT_HAT, O_V_HAT, O_SIGNAL, O_WNORM, O_VDOT = range(0, 18, 2)
+N_OUT = 18     # O_VDOT: the law's intended v_dot (what the safety filter starts from)
+
+# ---- safety filter options (one row per robot) and its per-robot report ---------------------
+(SAFE_ENABLED, SAFE_MIN_DISTANCE, SAFE_LOOKAHEAD, SAFE_RATE, SAFE_SHARE, SAFE_WALL, SAFE_X_MIN,
+ SAFE_X_MAX, SAFE_Y_MIN, SAFE_Y_MAX, SAFE_ALPHA, SAFE_BETA, SAFE_RANGE) = range(13)
+N_SAFETY = 13
+(I_STATUS, I_MARGIN, I_WALL_MARGIN, I_DU, I_ACTIVE) = range(5)
+N_INFO = 5
+SAFETY_INACTIVE, SAFETY_FILTERED, SAFETY_NO_VOLTAGE_ROWS, SAFETY_BRAKING = range(4)
 
 # ---- plant coefficient table: one row per robot --------------------------------------------
 # [m, I, K_1, 2 K_2 / r^2, m_c d, b, r, viscous, coulomb, amplitude, frequency,
@@ -77,13 +85,25 @@ N_PLANT = 15
 (A_SUM_E1, A_SUM_E2, A_SUM_U1, A_SUM_U2, A_MAX_U, A_MAX_UCMD, A_MAX_UCMD_LATE, A_LAST_ABOVE,
  A_SUM_E_WIN, A_MAX_E_WIN, A_SUM_E_LAST, A_MAX_W1, A_MAX_W2, A_SATURATED, A_SUM_VEL_ERR,
  A_DIVERGED, A_STEPS, A_N_WIN, A_N_LAST, A_MAX_E_LAST) = range(20)
-N_ACC = 20
+# teams that hear each other (run_team): true distance to the nearest team-mate (m, min),
+# steps the filter changed the command / braked, smallest filter margin (m)
+A_MIN_DIST, A_SAFE_FILTERED, A_SAFE_BRAKING, A_MIN_MARGIN = range(20, 24)
+# recovery after the start and after every formation change: step since which the robot
+# waits to be back within RECOVERY_ERROR (-1: not waiting), longest wait (steps; -1 none)
+A_RECOVER_FROM, A_MAX_RECOVERY = 24, 25
+N_ACC = 26
+RECOVERY_ERROR = 0.02      # m: "back in formation" (issue #22: under 2 cm)
+F_SETTLED = 6              # batch formation rows: column 6 = 1 when no change is under way
+N_FORM_BATCH = 7
 DIVERGENCE_ERROR = 1.0e3   # m: a robot this far from its place has diverged; it is stopped
 SETTLING_THRESHOLD = 0.1   # m (metrics.SETTLING_THRESHOLD)
 
 # ---- recorded series of a batch run (steps, robots, 2) -------------------------------------
 (R_U, R_UCMD, R_E_MEAS, R_ZDOT_HAT, R_V_HAT, R_W_NORM, R_ALPHA, R_SIGNAL, R_V) = range(9)
 N_SERIES2 = 9
+# run_team's recorded filter series (steps, robots): status, margins, nearest team-mate
+RS_STATUS, RS_MARGIN, RS_WALL, RS_DISTANCE = range(4)
+N_SERIES_SAFE = 4
 
 
 _KERNELS = []   # (module global, Python function, parallel): what :func:`jit` compiles
@@ -180,6 +200,8 @@ def control_robot(i, inp, gains, form, centers, inv_width, mode, state, flags, w
         out[i, O_U + 1] = 0.0
         for k in range(O_UCMD, O_WNORM):
             out[i, k] = np.nan
+        out[i, O_VDOT] = np.nan
+        out[i, O_VDOT + 1] = np.nan
         for k in range(2):
             s = 0.0
             for j in range(w.shape[2]):
@@ -296,6 +318,8 @@ def control_robot(i, inp, gains, form, centers, inv_width, mode, state, flags, w
         m11 = g[G_IG10] * j01 + g[G_IG11] * j11
         c0 = m00 * (eta0 - a0) + m01 * (eta1 - a1)
         c1 = m10 * (eta0 - a0) + m11 * (eta1 - a1)
+        vd0 = j00 * (eta0 - a0) + j01 * (eta1 - a1)               # intended v_dot = J^{-1}(..)
+        vd1 = j10 * (eta0 - a0) + j11 * (eta1 - a1)
     else:
         jz0 = j00 * e0 + j01 * e1                                 # (61)
         jz1 = j10 * e0 + j11 * e1
@@ -310,6 +334,10 @@ def control_robot(i, inp, gains, form, centers, inv_width, mode, state, flags, w
             c1 = nu0 - nu1 / g[G_B]
         else:
             c0, c1 = nu0, nu1
+        # intended v_dot = A u, A = IG^{-1} = K_1 M_bar^{-1} B_bar (nominal)
+        ig_det = g[G_IG00] * g[G_IG11] - g[G_IG01] * g[G_IG10]
+        vd0 = (g[G_IG11] * c0 - g[G_IG01] * c1) / ig_det
+        vd1 = (-g[G_IG10] * c0 + g[G_IG00] * c1) / ig_det
     # adaptive laws (31)-(32), forward Euler over the real step
     if step > 0.0:
         if rotate:
@@ -339,12 +367,243 @@ def control_robot(i, inp, gains, form, centers, inv_width, mode, state, flags, w
     out[i, O_ZDOT_HAT], out[i, O_ZDOT_HAT + 1] = zd0, zd1
     out[i, O_V_HAT], out[i, O_V_HAT + 1] = v1, v2
     out[i, O_SIGNAL], out[i, O_SIGNAL + 1] = s0, s1
+    out[i, O_VDOT], out[i, O_VDOT + 1] = vd0, vd1
     for k in range(2):
         s = 0.0
         for j in range(n_nodes):
             s += w[i, k, j] * w[i, k, j]
         out[i, O_WNORM + k] = math.sqrt(s)
     return True
+
+
+# ---- safety filter between robots (docs/paper_notes.md, "Safety filter") ---------------------
+
+@_njit()
+def protected_point(x, y, yaw, lookahead):
+    """Return the look-ahead point ``c = p + l (cos phi, sin phi)`` the filter keeps apart."""
+    return x + lookahead * math.cos(yaw), y + lookahead * math.sin(yaw)
+
+
+@_njit()
+def track_neighbour(trk, j, m0, m1, dt, alpha, beta):
+    """
+    Alpha-beta tracker of neighbour ``j``'s protected point: ``trk[j]`` = (c (2), c_dot (2)).
+
+    ``(m0, m1)`` is the point measured ``dt`` s after the previous update.  A row
+    that is NaN (never heard) or a non-positive ``dt`` restarts the track at the
+    measurement with zero velocity.
+    """
+    if not (math.isfinite(trk[j, 0]) and math.isfinite(trk[j, 2]) and dt > 0.0):
+        trk[j, 0], trk[j, 1], trk[j, 2], trk[j, 3] = m0, m1, 0.0, 0.0
+        return
+    p0 = trk[j, 0] + trk[j, 2] * dt
+    p1 = trk[j, 1] + trk[j, 3] * dt
+    r0, r1 = m0 - p0, m1 - p1
+    trk[j, 0] = p0 + alpha * r0
+    trk[j, 1] = p1 + alpha * r1
+    trk[j, 2] += beta / dt * r0
+    trk[j, 3] += beta / dt * r1
+
+
+@_njit()
+def solve_qp2(G, hv, m, da):
+    """
+    Exact ``min |da|^2  s.t.  G[r] . da >= hv[r]`` for the ``m`` rows of a 2-D problem.
+
+    The optimum of a 2-D QP has at most two active rows, so it is the feasible
+    point of least norm among ``0``, the projections onto each row's boundary and
+    the intersections of each pair ``k < q`` of boundaries.  Writes it into ``da`` and
+    returns True; returns False (``da`` untouched) when no candidate is feasible.
+    """
+    best = math.inf
+    b0 = 0.0
+    b1 = 0.0
+    for cand in range(-1, m + m * m):
+        if cand < 0:            # the unconstrained optimum
+            x0, x1 = 0.0, 0.0
+        elif cand < m:          # row cand active
+            g0, g1 = G[cand, 0], G[cand, 1]
+            n2 = g0 * g0 + g1 * g1
+            if n2 <= 0.0:
+                continue
+            x0, x1 = hv[cand] * g0 / n2, hv[cand] * g1 / n2
+        else:                   # rows k < l active
+            k, q = (cand - m) // m, (cand - m) % m
+            if q <= k:
+                continue
+            det = G[k, 0] * G[q, 1] - G[k, 1] * G[q, 0]
+            scale = math.hypot(G[k, 0], G[k, 1]) * math.hypot(G[q, 0], G[q, 1])
+            if abs(det) <= 1e-12 * scale or scale == 0.0:
+                continue
+            x0 = (hv[k] * G[q, 1] - hv[q] * G[k, 1]) / det
+            x1 = (G[k, 0] * hv[q] - G[q, 0] * hv[k]) / det
+        n = x0 * x0 + x1 * x1
+        if n >= best:
+            continue
+        ok = True
+        for r in range(m):
+            slack = G[r, 0] * x0 + G[r, 1] * x1 - hv[r]
+            if slack < -1e-9 * (1.0 + abs(hv[r])):
+                ok = False
+                break
+        if ok:
+            best, b0, b1 = n, x0, x1
+    if best == math.inf:
+        return False
+    da[0], da[1] = b0, b1
+    return True
+
+
+@_njit()
+def safety_robot(i, inp, out, gains, safety, nb, n_nb, info):
+    """
+    Filter robot ``i``'s voltages so that it keeps apart from its neighbours and the walls.
+
+    Exponential control barrier functions of relative degree two on the protected
+    point ``c_i`` (:func:`protected_point`), ``h_dd + 2 lam h_d + lam^2 h >= 0`` with
+    ``h = |c_i - c_j| - (D + 2 l)`` per neighbour ``nb[i, j] = (c_j, c_dot_j)``
+    (``j < n_nb[i]``, tracked by :func:`track_neighbour`; farther than the range, or
+    not finite: ignored) and ``h`` = the distance to each finite wall minus its
+    margin.  ``c_ddot = L v_dot + d_c`` is affine in the voltages
+    (``v_dot = A u``, ``A = IG^{-1}``), so each row is linear in the voltage change
+    ``du``; the QP ``min |du|^2`` over the barrier rows and the voltage limit
+    (``|u + du| <= u_limit``) is solved exactly by :func:`solve_qp2`.  ``inp`` and
+    ``out`` are :func:`control_robot`'s rows (the measured pose; ``u`` clamped,
+    ``u_cmd``, ``v_hat``, the intended ``v_dot``); the filtered voltages overwrite
+    ``out[i, O_U:O_U + 2]``.  When the command satisfies every barrier row it is
+    left bit for bit.  Infeasible: the voltage rows are dropped (the clamp applies
+    after); still infeasible: brake (``c_ddot = -2 lam c_dot``), then clamp.
+    ``info[i]`` = status (``SAFETY_*``), smallest ``|c_i - c_j| - (D + 2 l)``,
+    smallest wall margin (both ``inf`` when none), ``|du|`` (V) and the number of
+    active rows.
+    """
+    s = safety[i]
+    info[i, I_STATUS] = SAFETY_INACTIVE
+    info[i, I_MARGIN] = math.inf
+    info[i, I_WALL_MARGIN] = math.inf
+    info[i, I_DU] = 0.0
+    info[i, I_ACTIVE] = 0.0
+    if s[SAFE_ENABLED] == 0.0:
+        return
+    g = gains[i]
+    ell, lam, share = s[SAFE_LOOKAHEAD], s[SAFE_RATE], s[SAFE_SHARE]
+    x, y, yaw = inp[i, 0], inp[i, 1], inp[i, 2]
+    u0, u1 = out[i, O_U], out[i, O_U + 1]
+    w0, w1 = out[i, O_V_HAT], out[i, O_V_HAT + 1]
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(yaw)
+            and math.isfinite(w0) and math.isfinite(w1)):
+        return     # no valid step: the kernel already commanded zero
+    cph, sph = math.cos(yaw), math.sin(yaw)
+    ig00, ig01, ig10, ig11 = g[G_IG00], g[G_IG01], g[G_IG10], g[G_IG11]
+    det = ig00 * ig11 - ig01 * ig10
+    a00, a01, a10, a11 = ig11 / det, -ig01 / det, -ig10 / det, ig00 / det    # A = IG^{-1}
+    # v_dot the clamped command produces: intended v_dot + A (u - u_cmd)
+    uc0, uc1 = out[i, O_UCMD], out[i, O_UCMD + 1]
+    vd0, vd1 = out[i, O_VDOT], out[i, O_VDOT + 1]
+    if math.isfinite(uc0) and math.isfinite(uc1) and math.isfinite(vd0) and math.isfinite(vd1):
+        e0, e1 = u0 - uc0, u1 - uc1
+    else:
+        vd0, vd1, e0, e1 = 0.0, 0.0, u0, u1
+    vd0 += a00 * e0 + a01 * e1
+    vd1 += a10 * e0 + a11 * e1
+    c0, c1 = x + ell * cph, y + ell * sph
+    cd0 = cph * w0 - ell * sph * w1                     # c_dot = L v
+    cd1 = sph * w0 + ell * cph * w1
+    a0 = cph * vd0 - ell * sph * vd1 + w1 * (-sph * w0 - ell * cph * w1)   # L v_dot + d_c
+    a1 = sph * vd0 + ell * cph * vd1 + w1 * (cph * w0 - ell * sph * w1)
+    # d c_ddot / du = N = L A
+    n00 = cph * a00 - ell * sph * a10
+    n01 = cph * a01 - ell * sph * a11
+    n10 = sph * a00 + ell * cph * a10
+    n11 = sph * a01 + ell * cph * a11
+    m = n_nb[i]
+    G = np.empty((m + 8, 2))
+    hv = np.empty(m + 8)
+    rows = 0
+    violated = False
+    ds = s[SAFE_MIN_DISTANCE] + 2.0 * ell
+    for j in range(m + 4):
+        if j < m:     # neighbour j: unit normal k = (c_i - c_j) / |.|
+            q0, q1, qd0, qd1 = nb[i, j, 0], nb[i, j, 1], nb[i, j, 2], nb[i, j, 3]
+            if not (math.isfinite(q0) and math.isfinite(q1) and math.isfinite(qd0)
+                    and math.isfinite(qd1)):
+                continue
+            dist = math.hypot(c0 - q0, c1 - q1)
+            if dist > s[SAFE_RANGE] or dist <= 0.0:
+                continue
+            k0, k1 = (c0 - q0) / dist, (c1 - q1) / dist
+            dv0, dv1 = cd0 - qd0, cd1 - qd1
+            h = dist - ds
+            info[i, I_MARGIN] = min(info[i, I_MARGIN], h)
+            hd = k0 * dv0 + k1 * dv1
+            curvature = (dv0 * dv0 + dv1 * dv1 - hd * hd) / dist
+            part = share
+        else:         # wall: inward normal k, h = k . c - (bound + margin)
+            wall = j - m
+            bound = s[SAFE_X_MIN + wall]
+            if not math.isfinite(bound):
+                continue
+            k0 = 1.0 if wall == 0 else (-1.0 if wall == 1 else 0.0)
+            k1 = 1.0 if wall == 2 else (-1.0 if wall == 3 else 0.0)
+            offset = s[SAFE_WALL] + ell
+            h = k0 * c0 + k1 * c1 - (bound + offset if wall % 2 == 0 else -bound + offset)
+            info[i, I_WALL_MARGIN] = min(info[i, I_WALL_MARGIN], h)
+            hd = k0 * cd0 + k1 * cd1
+            curvature = 0.0
+            part = 1.0
+        # k . (a0 + N du) + curvature >= -part (...) : rows of h_dd + 2 lam h_d + lam^2 h >= 0
+        G[rows, 0] = k0 * n00 + k1 * n10
+        G[rows, 1] = k0 * n01 + k1 * n11
+        hv[rows] = -part * (curvature + 2.0 * lam * hd + lam * lam * h) - (k0 * a0 + k1 * a1) \
+            + (part - 1.0) * curvature
+        violated = violated or hv[rows] > 0.0
+        rows += 1
+    if not violated:
+        return
+    barrier_rows = rows
+    lim = g[G_VLIM]
+    for k in range(2):
+        uk = u0 if k == 0 else u1
+        G[rows, 0], G[rows, 1] = (-1.0, 0.0) if k == 0 else (0.0, -1.0)   # u_k + du_k <= lim
+        hv[rows] = uk - lim
+        G[rows + 1, 0], G[rows + 1, 1] = (1.0, 0.0) if k == 0 else (0.0, 1.0)
+        hv[rows + 1] = -lim - uk
+        rows += 2
+    du = np.zeros(2)
+    status = SAFETY_FILTERED
+    if not solve_qp2(G, hv, rows, du):
+        status = SAFETY_NO_VOLTAGE_ROWS
+        rows = barrier_rows
+        if not solve_qp2(G, hv, rows, du):
+            status = SAFETY_BRAKING          # c_ddot = -2 lam c_dot: du = N^{-1} da
+            da0 = -2.0 * lam * cd0 - a0
+            da1 = -2.0 * lam * cd1 - a1
+            ndet = n00 * n11 - n01 * n10
+            du[0] = (n11 * da0 - n01 * da1) / ndet
+            du[1] = (-n10 * da0 + n00 * da1) / ndet
+    active = 0
+    for r in range(rows):
+        if abs(G[r, 0] * du[0] + G[r, 1] * du[1] - hv[r]) <= 1e-6 * (1.0 + abs(hv[r])):
+            active += 1
+    f0, f1 = u0 + du[0], u1 + du[1]
+    if math.isfinite(f0) and math.isfinite(f1):
+        out[i, O_U] = min(max(f0, -lim), lim)
+        out[i, O_U + 1] = min(max(f1, -lim), lim)
+    else:
+        out[i, O_U] = 0.0
+        out[i, O_U + 1] = 0.0
+    info[i, I_STATUS] = status
+    info[i, I_DU] = math.hypot(out[i, O_U] - u0, out[i, O_U + 1] - u1)
+    info[i, I_ACTIVE] = active
+
+
+def _safety_step(inp, out, gains, safety, nb, n_nb, info):
+    """Run :func:`safety_robot` for every robot (the node's step after ``control_step``)."""
+    for i in range(inp.shape[0]):
+        safety_robot(i, inp, out, gains, safety, nb, n_nb, info)
+
+
+safety_step = _njit(name='safety_step')(_safety_step)
 
 
 def _control_step(inp, gains, form, centers, inv_width, mode, state, flags, w, out, valid):
@@ -462,6 +721,157 @@ def _plant_advance(c, p, v, u, t0, nsteps, dt, rk4):
 plant_advance = _njit(name='plant_advance')(_plant_advance)
 
 
+@_njit()
+def sense_robot(i, k, k0, p, noise, noise_scale, hist, record, rec_pose, rec_meas):
+    """
+    Measure robot ``i`` at step ``k``: its measured pose into ``hist[i, k % depth]``.
+
+    ``p + noise[k - k0, i] * noise_scale[i]``, the yaw through a quaternion (as a
+    PoseStamped carries it); with ``record`` the true and measured poses of step ``k``.
+    """
+    depth = hist.shape[1]
+    slot = k % depth
+    hist[i, slot, 0] = p[i, 0] + noise[k - k0, i, 0] * noise_scale[i, 0]
+    hist[i, slot, 1] = p[i, 1] + noise[k - k0, i, 1] * noise_scale[i, 1]
+    yaw = p[i, 2] + noise[k - k0, i, 2] * noise_scale[i, 2]
+    half = 0.5 * yaw
+    qz, qw = math.sin(half), math.cos(half)
+    hist[i, slot, 2] = math.atan2(2.0 * (qw * qz + 0.0), 1.0 - 2.0 * (0.0 + qz * qz))
+    if record:
+        rec_pose[k, i, 0], rec_pose[k, i, 1], rec_pose[k, i, 2] = p[i, 0], p[i, 1], p[i, 2]
+        for c in range(3):
+            rec_meas[k, i, c] = hist[i, slot, c]
+
+
+@_njit()
+def control_seen(i, k, k0, period, world, ref, delay, drop, gains, form, centers, inv_width,
+                 mode, state, flags, w, inp, out, u_hold, dt_acc, hist, windows, acc, record,
+                 rec2, xi, coef):
+    """
+    Run the controller of robot ``i`` at step ``k``; True when it ran.
+
+    It sees the measurement, reference and formation row of step ``k - delay[i]``
+    (nothing before) unless ``drop[k - k0, i]`` (the wheels keep the last command and
+    the next step integrates over the longer interval); ``u_hold[i]`` takes the
+    clamped command; the command metrics go into ``acc`` and, with ``record``, the
+    controller's series into ``rec2``.
+    """
+    depth = hist.shape[1]
+    kd = k - delay[i]
+    if kd >= 0 and not drop[k - k0, i]:
+        ds = kd % depth
+        for c in range(3):
+            inp[i, c] = hist[i, ds, c]
+        wd = world[i]
+        for c in range(6):
+            inp[i, 3 + c] = ref[kd, wd, c]
+        inp[i, 9] = dt_acc[i]
+        control_robot(i, inp, gains, form[min(kd, form.shape[0] - 1)], centers, inv_width,
+                      mode, state, flags, w, xi, coef, out)
+        u_hold[i, 0], u_hold[i, 1] = out[i, O_U], out[i, O_U + 1]
+        dt_acc[i] = period
+        ucmd = max(abs(out[i, O_UCMD]), abs(out[i, O_UCMD + 1]))
+        if not math.isfinite(ucmd):
+            ucmd = math.inf
+        acc[i, A_MAX_UCMD] = max(acc[i, A_MAX_UCMD], ucmd)
+        if k >= windows[i, 1]:
+            acc[i, A_MAX_UCMD_LATE] = max(acc[i, A_MAX_UCMD_LATE], ucmd)
+        if ucmd > gains[i, G_VLIM]:
+            acc[i, A_SATURATED] += 1.0
+        acc[i, A_MAX_W1] = max(acc[i, A_MAX_W1], out[i, O_WNORM])
+        acc[i, A_MAX_W2] = max(acc[i, A_MAX_W2], out[i, O_WNORM + 1])
+        if record:
+            for c in range(2):
+                rec2[R_UCMD, k, i, c] = out[i, O_UCMD + c]
+                rec2[R_E_MEAS, k, i, c] = out[i, O_E + c]
+                rec2[R_ZDOT_HAT, k, i, c] = out[i, O_ZDOT_HAT + c]
+                rec2[R_V_HAT, k, i, c] = out[i, O_V_HAT + c]
+                rec2[R_W_NORM, k, i, c] = out[i, O_WNORM + c]
+                rec2[R_ALPHA, k, i, c] = state[i, S_ALPHA + c]
+                rec2[R_SIGNAL, k, i, c] = out[i, O_SIGNAL + c]
+        return True
+    if kd >= 0:
+        dt_acc[i] += period
+    if record:
+        for c in range(2):
+            rec2[R_UCMD, k, i, c] = np.nan
+            rec2[R_E_MEAS, k, i, c] = np.nan
+            rec2[R_ZDOT_HAT, k, i, c] = np.nan
+            rec2[R_V_HAT, k, i, c] = np.nan
+            rec2[R_W_NORM, k, i, c] = np.nan
+            rec2[R_ALPHA, k, i, c] = state[i, S_ALPHA + c]
+            rec2[R_SIGNAL, k, i, c] = np.nan
+    return False
+
+
+@_njit()
+def hold_robot(i, k, seen, t, period, plant_nsteps, plant_dt, rk4, world, ref, form, coeffs,
+               p, v, u_hold, out, gains, windows, acc, record, rec2):
+    """
+    Finish step ``k`` of robot ``i`` after its controller: true errors, the plant's hold.
+
+    The true error (formation row ``k``) and, when the controller ran (``seen``),
+    the velocity-estimation error go into ``acc`` (with the recovery: steps from the
+    start, and from the end of every formation change (``form[k, i, F_SETTLED]`` =
+    0 while one is under way), until ``||e|| < RECOVERY_ERROR``); the plant holds ``u_hold[i]``
+    (clamped, non-finite = 0) from ``t`` for one period.  Returns ``t + period``;
+    marks the robot diverged (``A_DIVERGED``) when it is far off or not finite.
+    """
+    wd = world[i]
+    fk = min(k, form.shape[0] - 1)
+    r_, th = form[fk, i, 0], form[fk, i, 1]
+    psi = p[i, 2] + th
+    cps, sps = math.cos(psi), math.sin(psi)
+    e0 = p[i, 0] + r_ * cps - ref[k, wd, 0]
+    e1 = p[i, 1] + r_ * sps - ref[k, wd, 1]
+    en2 = e0 * e0 + e1 * e1
+    acc[i, A_SUM_E1] += e0 * e0
+    acc[i, A_SUM_E2] += e1 * e1
+    if form[fk, i, F_SETTLED] == 0.0:        # a formation change under way
+        acc[i, A_RECOVER_FROM] = k + 1.0
+    elif acc[i, A_RECOVER_FROM] >= 0.0 and en2 < RECOVERY_ERROR * RECOVERY_ERROR:
+        acc[i, A_MAX_RECOVERY] = max(acc[i, A_MAX_RECOVERY], k - acc[i, A_RECOVER_FROM])
+        acc[i, A_RECOVER_FROM] = -1.0
+    if en2 >= SETTLING_THRESHOLD * SETTLING_THRESHOLD:
+        acc[i, A_LAST_ABOVE] = k
+    if k >= windows[i, 0]:
+        acc[i, A_SUM_E_WIN] += en2
+        acc[i, A_N_WIN] += 1.0
+        acc[i, A_MAX_E_WIN] = max(acc[i, A_MAX_E_WIN], math.sqrt(en2))
+    if k >= windows[i, 2]:
+        acc[i, A_SUM_E_LAST] += en2
+        acc[i, A_N_LAST] += 1.0
+        acc[i, A_MAX_E_LAST] = max(acc[i, A_MAX_E_LAST], math.sqrt(en2))
+    phi = p[i, 2]
+    zt0 = math.cos(phi) * v[i, 0] - r_ * sps * v[i, 1]
+    zt1 = math.sin(phi) * v[i, 0] + r_ * cps * v[i, 1]
+    if seen:
+        ve0, ve1 = out[i, O_ZDOT_HAT] - zt0, out[i, O_ZDOT_HAT + 1] - zt1
+        acc[i, A_SUM_VEL_ERR] += ve0 * ve0 + ve1 * ve1
+    if record:
+        rec2[R_V, k, i, 0], rec2[R_V, k, i, 1] = v[i, 0], v[i, 1]
+    # plant: zero-order hold over one period
+    lim = gains[i, G_VLIM]
+    u0, u1 = u_hold[i, 0], u_hold[i, 1]
+    if not math.isfinite(u0):
+        u0 = 0.0
+    if not math.isfinite(u1):
+        u1 = 0.0
+    u0 = min(max(u0, -lim), lim)
+    u1 = min(max(u1, -lim), lim)
+    acc[i, A_SUM_U1] += u0 * u0
+    acc[i, A_SUM_U2] += u1 * u1
+    acc[i, A_MAX_U] = max(acc[i, A_MAX_U], max(abs(u0), abs(u1)))
+    if record:
+        rec2[R_U, k, i, 0], rec2[R_U, k, i, 1] = u0, u1
+    plant_robot(i, coeffs, p, v, u0, u1, t, plant_nsteps, plant_dt, rk4)
+    acc[i, A_STEPS] += 1.0
+    if not (math.sqrt(en2) < DIVERGENCE_ERROR and math.isfinite(p[i, 0])
+            and math.isfinite(v[i, 0]) and math.isfinite(v[i, 1])):
+        acc[i, A_DIVERGED] = 1.0
+    return t + period
+
+
 def _run_batch(k0, k1, period, plant_nsteps, plant_dt, rk4, t_plant, world, ref, noise,
                noise_scale, delay, drop, gains, form, centers, inv_width, mode, coeffs,
                p, v, u_hold, dt_acc, hist, state, flags, w, inp, out, windows, acc, record,
@@ -469,133 +879,129 @@ def _run_batch(k0, k1, period, plant_nsteps, plant_dt, rk4, t_plant, world, ref,
     """
     Run the closed loop of every robot over control steps ``k0 .. k1-1`` (in parallel).
 
-    Per step ``k`` of robot ``i`` (as :mod:`.simulation` documents): the sensor
+    Per step ``k`` of robot ``i`` (as :mod:`.simulation` documents):
+    :func:`sense_robot`, :func:`control_seen`, :func:`hold_robot`: the sensor
     measures ``p + noise[k - k0, i] * noise_scale[i]`` (yaw through a quaternion);
     the controller sees the measurement and reference of step ``k - delay[i]``
     (nothing before), skips the step when ``drop[k - k0, i]`` (the wheels keep the
     last command and the next step integrates over the longer interval); the plant
-    holds the voltages for one period.  ``inp``, ``out`` (N, ``N_IN``/``N_OUT``) are
-    scratch rows of :func:`control_robot`.  ``ref`` (steps, worlds, 6) and
-    ``world`` (N,) pick each robot's leader.  ``windows`` (N, 3) = step indices
-    from which the windowed error, the late command peak and the last-window error
-    are accumulated into ``acc`` (N, ``N_ACC``).  With ``record`` the series are
-    written for every step: ``rec_pose`` (steps, N, 3) true pose, ``rec_meas``
-    (steps, N, 3) measured, ``rec2`` (``N_SERIES2``, steps, N, 2), rows ``R_*``.
+    holds the voltages for one period.  ``form`` (S, N, ``N_FORM_BATCH``) holds
+    the formation row of every step (row ``min(k, S - 1)``: ``S = 1`` for constant
+    formations; column ``F_SETTLED`` is 0 while a change is under way).  ``inp``,
+    ``out`` (N, ``N_IN``/``N_OUT``) are scratch rows of :func:`control_robot`.
+    ``ref`` (steps, worlds, 6) and ``world`` (N,) pick each robot's leader.
+    ``windows`` (N, 3) = step indices from which the windowed error, the late
+    command peak and the last-window error are accumulated into ``acc`` (N,
+    ``N_ACC``).  With ``record`` the series are written for every step:
+    ``rec_pose`` (steps, N, 3) true pose, ``rec_meas`` (steps, N, 3) measured,
+    ``rec2`` (``N_SERIES2``, steps, N, 2), rows ``R_*``.
     """
     n = p.shape[0]
     n_nodes = max(centers.shape[0], 1)
-    depth = hist.shape[1]
     for i in _prange(n):
         xi = np.empty(n_nodes)
         coef = np.empty(6)
-        wd = world[i]
-        lim = gains[i, G_VLIM]
-        r_, th = form[i, 0], form[i, 1]
         t = t_plant[i]
         for k in range(k0, k1):
             if acc[i, A_DIVERGED] != 0.0:
                 break
-            # sensor
-            slot = k % depth
-            hist[i, slot, 0] = p[i, 0] + noise[k - k0, i, 0] * noise_scale[i, 0]
-            hist[i, slot, 1] = p[i, 1] + noise[k - k0, i, 1] * noise_scale[i, 1]
-            yaw = p[i, 2] + noise[k - k0, i, 2] * noise_scale[i, 2]
-            half = 0.5 * yaw
-            qz, qw = math.sin(half), math.cos(half)
-            hist[i, slot, 2] = math.atan2(2.0 * (qw * qz + 0.0), 1.0 - 2.0 * (0.0 + qz * qz))
-            kd = k - delay[i]
-            if record:
-                rec_pose[k, i, 0], rec_pose[k, i, 1], rec_pose[k, i, 2] = p[i, 0], p[i, 1], p[i, 2]
-                for c in range(3):
-                    rec_meas[k, i, c] = hist[i, slot, c]
-            if kd >= 0 and not drop[k - k0, i]:
-                ds = kd % depth
-                for c in range(3):
-                    inp[i, c] = hist[i, ds, c]
-                for c in range(6):
-                    inp[i, 3 + c] = ref[kd, wd, c]
-                inp[i, 9] = dt_acc[i]
-                control_robot(i, inp, gains, form, centers, inv_width, mode, state, flags, w,
-                              xi, coef, out)
-                u_hold[i, 0], u_hold[i, 1] = out[i, O_U], out[i, O_U + 1]
-                dt_acc[i] = period
-                ucmd = max(abs(out[i, O_UCMD]), abs(out[i, O_UCMD + 1]))
-                if not math.isfinite(ucmd):
-                    ucmd = math.inf
-                acc[i, A_MAX_UCMD] = max(acc[i, A_MAX_UCMD], ucmd)
-                if k >= windows[i, 1]:
-                    acc[i, A_MAX_UCMD_LATE] = max(acc[i, A_MAX_UCMD_LATE], ucmd)
-                if ucmd > lim:
-                    acc[i, A_SATURATED] += 1.0
-                acc[i, A_MAX_W1] = max(acc[i, A_MAX_W1], out[i, O_WNORM])
-                acc[i, A_MAX_W2] = max(acc[i, A_MAX_W2], out[i, O_WNORM + 1])
-                if record:
-                    for c in range(2):
-                        rec2[R_UCMD, k, i, c] = out[i, O_UCMD + c]
-                        rec2[R_E_MEAS, k, i, c] = out[i, O_E + c]
-                        rec2[R_ZDOT_HAT, k, i, c] = out[i, O_ZDOT_HAT + c]
-                        rec2[R_V_HAT, k, i, c] = out[i, O_V_HAT + c]
-                        rec2[R_W_NORM, k, i, c] = out[i, O_WNORM + c]
-                        rec2[R_ALPHA, k, i, c] = state[i, S_ALPHA + c]
-                        rec2[R_SIGNAL, k, i, c] = out[i, O_SIGNAL + c]
-            else:
-                if kd >= 0:
-                    dt_acc[i] += period
-                if record:
-                    for c in range(2):
-                        rec2[R_UCMD, k, i, c] = np.nan
-                        rec2[R_E_MEAS, k, i, c] = np.nan
-                        rec2[R_ZDOT_HAT, k, i, c] = np.nan
-                        rec2[R_V_HAT, k, i, c] = np.nan
-                        rec2[R_W_NORM, k, i, c] = np.nan
-                        rec2[R_ALPHA, k, i, c] = state[i, S_ALPHA + c]
-                        rec2[R_SIGNAL, k, i, c] = np.nan
-            # true error and velocity-estimation error at step k (before the hold)
-            psi = p[i, 2] + th
-            cps, sps = math.cos(psi), math.sin(psi)
-            e0 = p[i, 0] + r_ * cps - ref[k, wd, 0]
-            e1 = p[i, 1] + r_ * sps - ref[k, wd, 1]
-            en2 = e0 * e0 + e1 * e1
-            acc[i, A_SUM_E1] += e0 * e0
-            acc[i, A_SUM_E2] += e1 * e1
-            if en2 >= SETTLING_THRESHOLD * SETTLING_THRESHOLD:
-                acc[i, A_LAST_ABOVE] = k
-            if k >= windows[i, 0]:
-                acc[i, A_SUM_E_WIN] += en2
-                acc[i, A_N_WIN] += 1.0
-                acc[i, A_MAX_E_WIN] = max(acc[i, A_MAX_E_WIN], math.sqrt(en2))
-            if k >= windows[i, 2]:
-                acc[i, A_SUM_E_LAST] += en2
-                acc[i, A_N_LAST] += 1.0
-                acc[i, A_MAX_E_LAST] = max(acc[i, A_MAX_E_LAST], math.sqrt(en2))
-            phi = p[i, 2]
-            zt0 = math.cos(phi) * v[i, 0] - r_ * sps * v[i, 1]
-            zt1 = math.sin(phi) * v[i, 0] + r_ * cps * v[i, 1]
-            if kd >= 0 and not drop[k - k0, i]:
-                ve0, ve1 = out[i, O_ZDOT_HAT] - zt0, out[i, O_ZDOT_HAT + 1] - zt1
-                acc[i, A_SUM_VEL_ERR] += ve0 * ve0 + ve1 * ve1
-            if record:
-                rec2[R_V, k, i, 0], rec2[R_V, k, i, 1] = v[i, 0], v[i, 1]
-            # plant: zero-order hold over one period
-            u0, u1 = u_hold[i, 0], u_hold[i, 1]
-            if not math.isfinite(u0):
-                u0 = 0.0
-            if not math.isfinite(u1):
-                u1 = 0.0
-            u0 = min(max(u0, -lim), lim)
-            u1 = min(max(u1, -lim), lim)
-            acc[i, A_SUM_U1] += u0 * u0
-            acc[i, A_SUM_U2] += u1 * u1
-            acc[i, A_MAX_U] = max(acc[i, A_MAX_U], max(abs(u0), abs(u1)))
-            if record:
-                rec2[R_U, k, i, 0], rec2[R_U, k, i, 1] = u0, u1
-            plant_robot(i, coeffs, p, v, u0, u1, t, plant_nsteps, plant_dt, rk4)
-            t += period
-            acc[i, A_STEPS] += 1.0
-            if not (math.sqrt(en2) < DIVERGENCE_ERROR and math.isfinite(p[i, 0])
-                    and math.isfinite(v[i, 0]) and math.isfinite(v[i, 1])):
-                acc[i, A_DIVERGED] = 1.0
+            sense_robot(i, k, k0, p, noise, noise_scale, hist, record, rec_pose, rec_meas)
+            seen = control_seen(i, k, k0, period, world, ref, delay, drop, gains, form, centers,
+                                inv_width, mode, state, flags, w, inp, out, u_hold, dt_acc,
+                                hist, windows, acc, record, rec2, xi, coef)
+            t = hold_robot(i, k, seen, t, period, plant_nsteps, plant_dt, rk4, world, ref, form,
+                           coeffs, p, v, u_hold, out, gains, windows, acc, record, rec2)
         t_plant[i] = t
+
+
+def _run_team(k0, k1, period, plant_nsteps, plant_dt, rk4, t_plant, world, ref, noise,
+              noise_scale, delay, drop, gains, form, centers, inv_width, mode, coeffs,
+              p, v, u_hold, dt_acc, hist, state, flags, w, inp, out, windows, acc, record,
+              rec_pose, rec_meas, rec2, offsets, safety, trk, nb, n_nb, info, rec_safe):
+    """
+    :func:`_run_batch` for teams whose robots hear each other (members in parallel).
+
+    ``offsets`` (M + 1,) = first robot of each member.  Per step ``k`` of a member:
+    every robot's :func:`sense_robot`, then every robot's :func:`control_seen`; a
+    robot whose controller ran and whose ``safety[i, SAFE_ENABLED]`` is set then
+    hears its team-mates' measurements of the step it controls, tracks each one's
+    protected point (:func:`track_neighbour`, one state ``trk[i, j]`` per ordered
+    pair, ``j`` = the team-mate's place among robot ``i``'s team-mates) and filters
+    its voltages (:func:`safety_robot`); then the true distance of every robot to
+    its nearest team-mate goes into ``acc[i, A_MIN_DIST]`` and every robot's
+    :func:`hold_robot` runs.  A robot without the filter runs exactly as in
+    :func:`_run_batch`.  ``nb`` (N, N - 1 at most, 4), ``n_nb`` (N,), ``info`` (N,
+    ``N_INFO``) are :func:`safety_robot`'s scratch; with ``record``, ``rec_safe``
+    (``N_SERIES_SAFE``, steps, N) holds rows ``RS_*``: filter status (NaN when the
+    controller did not run, -1 without the filter), neighbour and wall margins
+    (m), the true distance to the nearest team-mate (m).  Robots of a member
+    stay on one thread, so the result does not depend on the number of threads.
+    """
+    n_nodes = max(centers.shape[0], 1)
+    depth = hist.shape[1]
+    for m in _prange(offsets.shape[0] - 1):
+        a, b = offsets[m], offsets[m + 1]
+        xi = np.empty(n_nodes)
+        coef = np.empty(6)
+        seen = np.zeros(b - a, dtype=np.bool_)
+        for k in range(k0, k1):
+            for i in range(a, b):
+                if acc[i, A_DIVERGED] == 0.0:
+                    sense_robot(i, k, k0, p, noise, noise_scale, hist, record, rec_pose,
+                                rec_meas)
+            for i in range(a, b):
+                seen[i - a] = False
+                if acc[i, A_DIVERGED] == 0.0:
+                    seen[i - a] = control_seen(i, k, k0, period, world, ref, delay, drop, gains,
+                                               form, centers, inv_width, mode, state, flags, w,
+                                               inp, out, u_hold, dt_acc, hist, windows, acc,
+                                               record, rec2, xi, coef)
+            for i in range(a, b):
+                status, margin, wall = np.nan, np.nan, np.nan
+                if seen[i - a] and safety[i, SAFE_ENABLED] != 0.0:
+                    ds = (k - delay[i]) % depth
+                    ell = safety[i, SAFE_LOOKAHEAD]
+                    slot = 0
+                    for j in range(a, b):
+                        if j == i:
+                            continue
+                        m0, m1 = protected_point(hist[j, ds, 0], hist[j, ds, 1], hist[j, ds, 2],
+                                                 ell)
+                        track_neighbour(trk[i], slot, m0, m1, inp[i, 9], safety[i, SAFE_ALPHA],
+                                        safety[i, SAFE_BETA])
+                        for c in range(4):
+                            nb[i, slot, c] = trk[i, slot, c]
+                        slot += 1
+                    n_nb[i] = slot
+                    safety_robot(i, inp, out, gains, safety, nb, n_nb, info)
+                    u_hold[i, 0], u_hold[i, 1] = out[i, O_U], out[i, O_U + 1]
+                    status = info[i, I_STATUS]
+                    margin, wall = info[i, I_MARGIN], info[i, I_WALL_MARGIN]
+                    if status != SAFETY_INACTIVE:
+                        acc[i, A_SAFE_FILTERED] += 1.0
+                    if status == SAFETY_BRAKING:
+                        acc[i, A_SAFE_BRAKING] += 1.0
+                    acc[i, A_MIN_MARGIN] = min(acc[i, A_MIN_MARGIN], margin)
+                elif safety[i, SAFE_ENABLED] == 0.0:
+                    status = -1.0
+                if record:
+                    rec_safe[RS_STATUS, k, i] = status
+                    rec_safe[RS_MARGIN, k, i] = margin
+                    rec_safe[RS_WALL, k, i] = wall
+            for i in range(a, b):   # true distances before the hold
+                nearest = math.inf
+                for j in range(a, b):
+                    if j != i:
+                        nearest = min(nearest, math.hypot(p[i, 0] - p[j, 0], p[i, 1] - p[j, 1]))
+                if acc[i, A_DIVERGED] == 0.0:
+                    acc[i, A_MIN_DIST] = min(acc[i, A_MIN_DIST], nearest)
+                if record:
+                    rec_safe[RS_DISTANCE, k, i] = nearest
+            for i in range(a, b):
+                if acc[i, A_DIVERGED] == 0.0:
+                    t_plant[i] = hold_robot(i, k, seen[i - a], t_plant[i], period, plant_nsteps,
+                                            plant_dt, rk4, world, ref, form, coeffs, p, v,
+                                            u_hold, out, gains, windows, acc, record, rec2)
 
 
 def _renamed(fn, name):
@@ -618,6 +1024,8 @@ def _renamed(fn, name):
 
 run_batch = _njit(parallel=True, name='run_batch')(_renamed(_run_batch, '_run_batch_parallel'))
 run_batch_serial = _njit(name='run_batch_serial')(_run_batch)
+run_team = _njit(parallel=True, name='run_team')(_renamed(_run_team, '_run_team_parallel'))
+run_team_serial = _njit(name='run_team_serial')(_run_team)
 
 
 @_njit()
@@ -648,7 +1056,8 @@ def leader_trajectory(c, p0, u0, u1, nsteps, dts, rk4, out):
 
 # ---- back-end selection ----------------------------------------------------------------------
 
-PUBLIC = ('control_step', 'plant_advance', 'run_batch_serial', 'leader_trajectory')
+PUBLIC = ('control_step', 'plant_advance', 'run_batch_serial', 'leader_trajectory',
+          'safety_step', 'run_team_serial')
 """The entry points the extension exports (:mod:`.aot` gives their signatures)."""
 
 
@@ -756,3 +1165,10 @@ def batch_function(parallel):
     if parallel and jit():
         return globals()['run_batch']
     return globals()['run_batch_serial']
+
+
+def team_function(parallel):
+    """Return the coupled batch kernel: :data:`run_team` (members over the cores) or serial."""
+    if parallel and jit():
+        return globals()['run_team']
+    return globals()['run_team_serial']
