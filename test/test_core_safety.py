@@ -95,20 +95,19 @@ def test_head_on_neighbour_is_braked_for_within_the_voltage_limit(params):
     nb = np.array([[[1.0, 0.0, 0.0, 0.0]]])
     info = f.apply(inp, out, nb)
     lim = ctrl.table[0, K.G_VLIM]
-    assert info[0, K.I_STATUS] in (K.SAFETY_FILTERED, K.SAFETY_NO_VOLTAGE_ROWS,
-                                   K.SAFETY_BRAKING)
     assert np.all(np.abs(out[0, K.O_U:K.O_U + 2]) <= lim)
     assert out[0, K.O_U] < 10.0 and out[0, K.O_U + 1] < 10.0   # both wheels brake
-    # the filtered command meets the barrier row (when the QP was feasible)
+    # the filtered command meets the barrier row
     if info[0, K.I_STATUS] == K.SAFETY_FILTERED:
         ig = ctrl.table[0, K.G_IG00:K.G_IG11 + 1].reshape(2, 2)
         vdot = np.linalg.solve(ig, out[0, K.O_U:K.O_U + 2])
         a_x = vdot[0]            # heading 0, v2 = 0: c_ddot = (v1_dot, l v2_dot)
-        dc = 0.1 - 1.0
-        h = dc * dc - (0.5 + 0.2) ** 2
-        hd = 2 * dc * 1.0
-        budget = 2 * 1.0 + 2 * opts.rate * hd + opts.rate ** 2 * h
-        assert 2 * dc * a_x >= -opts.share * budget - 1e-6
+        k = -1.0                 # unit normal from c_j = (1, 0) to c_i = (0.1, 0)
+        h = 0.9 - (0.5 + 0.2)    # |c_i - c_j| - (D + 2 l)
+        hd = k * 1.0             # closing at 1 m/s; no sideways motion: no curvature term
+        assert k * a_x >= -opts.share * (2 * opts.rate * hd + opts.rate ** 2 * h) - 1e-6
+    else:
+        pytest.fail(f'the QP should be feasible here, status {info[0, K.I_STATUS]}')
 
 
 def test_walls_push_back(params):
