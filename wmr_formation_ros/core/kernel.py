@@ -551,11 +551,11 @@ def safety_robot(i, inp, out, gains, safety, nb, n_nb, info):
             hd = k0 * cd0 + k1 * cd1
             curvature = 0.0
             part = 1.0
-        # k . (a0 + N du) + curvature >= -part (...) : rows of h_dd + 2 lam h_d + lam^2 h >= 0
+        # k . (a0 + N du) >= -part (curvature + 2 lam h_d + lam^2 h): this robot's part of
+        # h_dd + 2 lam h_d + lam^2 h >= 0 (h_dd = curvature + k . (c_ddot_i - c_ddot_j))
         G[rows, 0] = k0 * n00 + k1 * n10
         G[rows, 1] = k0 * n01 + k1 * n11
-        hv[rows] = -part * (curvature + 2.0 * lam * hd + lam * lam * h) - (k0 * a0 + k1 * a1) \
-            + (part - 1.0) * curvature
+        hv[rows] = -part * (curvature + 2.0 * lam * hd + lam * lam * h) - (k0 * a0 + k1 * a1)
         violated = violated or hv[rows] > 0.0
         rows += 1
     if not violated:
