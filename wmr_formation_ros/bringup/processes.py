@@ -133,7 +133,8 @@ class NodeProcess:
 
     def output(self):
         """Everything the process printed so far."""
-        self.log.flush()
+        if not self.log.closed:
+            self.log.flush()
         return self.log_path.read_text()
 
     def tail(self, lines=15):
@@ -147,11 +148,15 @@ def stop_processes(processes, timeout=STOP_TIMEOUT, wait=None):
 
     ``wait(seconds)`` is called while waiting (e.g. a recorder that keeps spinning),
     ``time.sleep`` by default.  Returns the exit codes (None if one could not be
-    reaped) and closes the log files.
+    reaped) and closes the log files.  Each process's ``stopped_by`` is the last signal
+    it needed (``signal.SIGKILL``: it did not end on SIGINT nor SIGTERM);
+    :func:`forced` lists those that needed more than SIGINT.
     """
     wait = wait or time.sleep
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
         for process in processes:
+            if process.poll() is None:
+                process.stopped_by = sig
             process.signal(sig)
         deadline = time.monotonic() + timeout
         while any(p.poll() is None for p in processes) and time.monotonic() < deadline:
@@ -166,3 +171,13 @@ def stop_processes(processes, timeout=STOP_TIMEOUT, wait=None):
             codes.append(None)
         process.log.close()
     return codes
+
+
+def forced(processes):
+    """``{signal name: [process names]}`` of the processes that did not end on SIGINT."""
+    out = {}
+    for process in processes:
+        sig = getattr(process, 'stopped_by', None)
+        if sig is not None and sig != signal.SIGINT:
+            out.setdefault(signal.Signals(sig).name, []).append(process.name)
+    return out

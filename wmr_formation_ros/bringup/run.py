@@ -38,8 +38,9 @@ import sys
 import time
 
 from .network import network_env
-from .processes import node_command, NodeProcess, stop_processes
-from .team import GUARD, load, RECORDER, replicated_file, select_parts, team_specs, VISUALIZER
+from .processes import forced, node_command, NodeProcess, stop_processes
+from .team import (check_participants, default_followers_per_process, GUARD, load, RECORDER,
+                   replicated_file, select_parts, team_specs, VISUALIZER)
 from ..core.metrics import compute_metrics
 from ..interface import contract
 from ..interface.diagnostics import read_state_records, state_at
@@ -47,6 +48,7 @@ from ..interface.executors import EXECUTORS
 from ..interface.remaps import team_topics
 from ..records.bag import BagWriter, read_series, team_info
 from ..records.results import format_summary, save_run
+from ..supervision.lockstep import EXIT_STALLED, STALLED
 
 VARIANTS = ('paper', 'corrected', 'default')   # core.config.VARIANTS
 
@@ -82,8 +84,10 @@ class RunOptions:
         Show a progress bar.
     followers : int, optional
         Grow the team to this many followers (:func:`team.replicated_file`).
-    followers_per_process : int
-        Followers per ``follower_team`` process (1: one ``follower_controller`` each).
+    followers_per_process : int, optional
+        Followers per ``follower_team`` process (1: one ``follower_controller`` each);
+        default :func:`wmr_formation_ros.bringup.team.default_followers_per_process`
+        (simulated teams above 8 followers in groups of at most 8).
     executor : str, optional
         ``events`` | ``single``: the nodes' rclpy executor.
     only : tuple of str
@@ -112,7 +116,7 @@ class RunOptions:
     visualize: bool = False
     progress: bool = True
     followers: int = None
-    followers_per_process: int = 1
+    followers_per_process: int = None
     executor: str = None
     only: tuple = ()
     remaps: tuple = ()
@@ -136,7 +140,7 @@ class RunOptions:
                              f'not {self.duration}')
         if self.followers is not None and self.followers < 1:
             raise ValueError(f'followers must be at least 1, not {self.followers}')
-        if self.followers_per_process < 1:
+        if self.followers_per_process is not None and self.followers_per_process < 1:
             raise ValueError(f'followers per process must be at least 1, '
                              f'not {self.followers_per_process}')
         if self.executor is not None and self.executor not in EXECUTORS:
@@ -219,15 +223,19 @@ def prepare(options):
     # states at exit, so no controller_state message crosses to the bringup every step
     states_dir = options.output_dir / 'states' if (
         options.simulator and options.record is None and not options.only) else None
+    per = options.followers_per_process or default_followers_per_process(
+        len(scenario.robots), options.simulator)
     specs = team_specs(options.config, options.variant, options.simulator, options.lockstep,
                        duration, record_npz, extra, options.visualize,
                        wait_for_start=options.lockstep,
-                       followers_per_process=options.followers_per_process,
+                       followers_per_process=per,
                        remaps=options.remaps, state_record_dir=states_dir)
     if options.only:
         specs = select_parts(specs, options.only, scenario.robots)
         if not any(s.executable == 'plant_simulator' for s in specs):
             record_npz = None   # the simulator (if any) runs elsewhere
+    elif options.simulator:   # isolated: localhost discovery (bringup.network)
+        check_participants(specs, others=1 if options.recorder else 0)
     topics = team_topics(scenario.robots, options.remaps, options.simulator)
     return Team(files, scenario, duration, specs, record_npz, states_dir, topics)
 
@@ -352,6 +360,9 @@ def run_team(options, team, env, network, bag=None, stream=sys.stdout):
         if stop['count']:
             print('interrupted, stopping the team', file=stream, flush=True)
         codes = stop_processes(children, wait=monitor.spin)
+        for name, names in forced(children).items():   # the stop must not need these
+            print(f'stopping the team needed {name} for {len(names)} process(es): {names}',
+                  file=stream, flush=True)
         monitor.spin(0.3)   # the followers' last (zero) voltages
         states = monitor.controller_states() if team.states_dir is None \
             else read_state_records(team.states_dir, robots)
@@ -363,7 +374,12 @@ def run_team(options, team, env, network, bag=None, stream=sys.stdout):
         for sig, old in previous.items():
             signal.signal(sig, old)
     for child in failed:
-        if child.returncode not in (0, None):
+        if child.returncode == EXIT_STALLED and child.spec.executable == 'plant_simulator':
+            # the lockstep run gave up: its one line says who is silent and why
+            line = next((x for x in reversed(child.output().splitlines()) if STALLED in x),
+                        f'{child.name} exited with {child.returncode}')
+            print(line[line.find(STALLED):], file=stream, flush=True)
+        elif child.returncode not in (0, None):
             print(f'{child.name} exited with {child.returncode}:\n{child.tail()}',
                   file=stream, flush=True)
     bad = [(c.name, code) for c, code in zip(children, codes) if code not in (0, None)

@@ -214,7 +214,11 @@ def cmd_run(args):
             Scenario(files).duration   # noqa: B018 - a missing scenario_duration fails here
     except (ValueError, KeyError, TypeError) as exc:
         raise UsageError(config_error(exc, files)) from None
-    return run(options)
+    from ..bringup.team import ParticipantLimit
+    try:
+        return run(options)
+    except ParticipantLimit as exc:   # a layout discovery cannot connect (issue #21)
+        raise UsageError(str(exc)) from None
 
 
 def cmd_plot(args):
@@ -342,9 +346,10 @@ def build_parser():
     p.add_argument('--no-progress', action='store_true')
     p.add_argument('--followers', type=positive_int, metavar='N',
                    help="grow the team to N followers (copies of the scenario's, 2 m apart)")
-    p.add_argument('--followers-per-process', type=positive_int, default=1, metavar='K',
-                   help='host K follower nodes per follower_team process (default 1: '
-                   'one follower_controller process each)')
+    p.add_argument('--followers-per-process', type=positive_int, metavar='K',
+                   help='host K follower nodes per follower_team process (1: one '
+                   'follower_controller process each; default 1 up to 8 simulated '
+                   'followers, else groups of at most 8)')
     p.add_argument('--executor', choices=('events', 'single'),
                    help='rclpy executor of the nodes (default events; '
                    '$WMR_FORMATION_EXECUTOR)')

@@ -380,6 +380,7 @@ class FollowerController(FormationNode):
             self.last_values if mode.reports_values else {},
             (('armed', str(self.sup.armed).lower()), ('ready', str(self.sup.ready).lower()),
              ('team_stop', str(self.sup.team_stopped).lower()),
+             ('reference_publishers', str(self.ref_sub.get_publisher_count())),
              ('poses_repeated', str(self.sup.dropped['repeated'])),
              ('poses_out_of_order', str(self.sup.dropped['out_of_order'])),
              ('pose_age_p50_ms', 'nan' if ages is None else f'{ages[0] / 1e6:.3f}'),

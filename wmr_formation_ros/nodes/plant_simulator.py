@@ -19,6 +19,11 @@ too, as a motor driver's watchdog must (docs/hardware.md).
   plant by one period and goes on: the offline loop of :mod:`core.simulation`,
   across processes.  It starts once every follower and the leader are connected
   and, with ``autostart: false``, once ``~/start`` (std_srvs/Trigger) was called.
+  A follower silent for ``lockstep_give_up`` s (over held steps), or a team that
+  does not connect within it, ends the run (exit status 3) with one error line
+  ``lockstep stalled ...`` naming the silent followers and what each lacks
+  (:func:`..supervision.lockstep.silence_report`; from then on it also reads the
+  followers' ``/diagnostics``).
 
 ``duration`` > 0 ends the run (exit status 0) after that much simulated time;
 ``record_path`` (non-empty) saves a record (:mod:`wmr_formation_ros.interface.record`)
@@ -59,7 +64,8 @@ from ..ros.graph_report import QoSReports, status_array
 from ..ros.parameters import ParameterSet, Spec
 from ..ros.runtime import FormationNode, main_for
 from ..ros.specs import simulator_specs
-from ..supervision.lockstep import LockstepStepper
+from ..supervision.lockstep import (Evidence, EXIT_STALLED, LockstepStepper,
+                                    silence_report)
 from ..supervision.loop_stats import LoopStats
 from ..supervision.validation import BurstLog, clamp_voltages
 
@@ -143,7 +149,10 @@ class PlantSimulator(FormationNode):
         if self.mode == 'lockstep':
             self.stepper = LockstepStepper(n, self.period_ns,
                                            int(round(self.duration * 1e9 / self.period_ns)),
-                                           to_ns(view['lockstep_timeout']))
+                                           to_ns(view['lockstep_timeout']),
+                                           give_up_ns=to_ns(view['lockstep_give_up']))
+            self.diag_values = {}     # robot: key values of its last /diagnostics status
+            self.diag_sub = None      # subscribed only once a step is late (no cost before)
             self.clock_pub = self.create_publisher(ClockMsg, contract.CLOCK.name, qos.CLOCK_PUB)
             self.started = False
             self.start_requested = bool(self.params.view['autostart'])
@@ -217,19 +226,61 @@ class PlantSimulator(FormationNode):
         self.start_requested = True
         return response
 
+    def _on_diagnostics(self, msg):
+        """Keep each follower's last /diagnostics key values (read once a step is late)."""
+        for status in msg.status:
+            if status.hardware_id in self.robot_index:
+                self.diag_values[status.hardware_id] = {kv.key: kv.value
+                                                        for kv in status.values}
+
+    def _listen_to_diagnostics(self):
+        if self.diag_sub is None:
+            self.robot_index = {r: i for i, r in enumerate(self.robots)}
+            self.diag_sub = self.create_subscription(DiagnosticArray, contract.DIAGNOSTICS.name,
+                                                     self._on_diagnostics, qos.DIAGNOSTICS)
+
+    def _leader_connected(self):
+        return (self.clock_pub.get_subscription_count() > 0
+                and self.count_publishers(contract.REFERENCE.name) > 0)
+
+    def _give_up(self, silent, starting=False):
+        """End the lockstep run: one error line naming the silent followers, exit 3."""
+        evidence = [Evidence(self.pose_pubs[i].get_subscription_count() > 0,
+                             self.voltage_subs[i].get_publisher_count() > 0,
+                             self.diag_values.get(r)) for i, r in enumerate(self.robots)]
+        self.get_logger().error(silence_report(
+            self.robots, silent, evidence, self.stepper.k, self.stepper.stamp_ns,
+            self.stepper.give_up_ns, self._leader_connected(), starting))
+        self._log_speed()
+        self.finish(EXIT_STALLED)
+
     def _watch(self):
+        now = self.steady.now().nanoseconds
         if not self.started:
             if self.start_requested and self._connected():
                 self.started = True
                 self.get_logger().info('all followers connected, starting lockstep')
                 self.wall_start = time.perf_counter()
                 self._publish_step()
+            elif self.start_requested:
+                self._listen_to_diagnostics()
+                if self.stepper.connecting(now):
+                    leader = self._leader_connected()
+                    self._give_up([i for i in range(len(self.robots))
+                                   if not leader
+                                   or not self.pose_pubs[i].get_subscription_count()
+                                   or not self.voltage_subs[i].get_publisher_count()],
+                                  starting=True)
             return
-        tick = self.stepper.tick(self.steady.now().nanoseconds)
+        tick = self.stepper.tick(now)
+        if tick.give_up:
+            self._give_up(tick.give_up)
+            return
         for i in tick.resend:   # the same measurement again (a lost best-effort pose)
             self.pose_pubs[i].publish(pose_to_msg(self.measured[i], self.stepper.stamp_ns,
                                                   self.frame))
         if tick.timed_out:
+            self._listen_to_diagnostics()
             missing = [self.robots[i] for i in tick.timed_out]
             self.get_logger().warning(f'step {self.stepper.k}: no voltages from {missing} '
                                       f"within {self.params.view['lockstep_timeout']} s; "

@@ -128,6 +128,10 @@ def simulator_specs():
                           ptype=Parameter.Type.BOOL, default=True, read_only=True),
         'lockstep_timeout': Spec('s of wall time to wait for the voltages of a step',
                                  ptype=D, default=5.0, bounds=(0.0, BIG)),
+        'lockstep_give_up': Spec('s of wall time a follower may stay without answering (over '
+                                 'held steps), or the team take to connect, before the '
+                                 'lockstep run ends (exit status 3); 0 = hold for ever',
+                                 ptype=D, default=30.0, bounds=(0.0, BIG), read_only=True),
         'command_timeout': Spec('s without a voltage command after which a robot brakes '
                                 '(realtime mode; > 0)', ptype=D, default=COMMAND_TIMEOUT,
                                 bounds=(0.0, BIG), read_only=True),
