@@ -25,10 +25,6 @@ scenario ``1``/``2``/``3``, a scenario name or a scenario parameter file, in the
 * ``remaps`` (:func:`parse_remap`, e.g. ``follower_1:pose:=/vrpn_mocap/robot1/pose``)
   remap one topic of one follower (in a ``follower_team`` process: of that node only);
   the visualizer gets the same topics (:mod:`wmr_formation_ros.interface.remaps`);
-* the safety filter (``safety.enabled`` for a follower, issue #22): unless the files
-  set ``safety.neighbours``, every follower gets the team's robots (``-p``, like
-  ``/**``; a follower skips its own name) and follows the other robots' pose remaps
-  (:func:`neighbour_remaps`), so each hears its neighbours where their followers do;
 * hardware with an arena (a lab file, docs/lab_file.md): also the ``team_guard``
   (issue #19), which starts with the team stop latched; the bringup releases it
   (``/team/release``) before it arms the followers;
@@ -212,6 +208,131 @@ def replicated_file(config, n_robots, path, variant='default', extra=()):
     return path
 
 
+# rmw_fastrtps_cpp with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (every simulated run) sends
+# its discovery announcements to the first 32 participant ports of the domain only
+# (maxInitialPeersRange = 32): a 33rd participant on this computer is found by those 32
+# but not by later ones, so e.g. a leader started last never reaches followers 32, 33
+# (measured, issue #21: those followers never get a reference and never answer)
+MAX_LOCAL_PARTICIPANTS = 32
+FOLLOWERS_PER_TEAM_PROCESS = 8   # a simulated team above this runs in follower_team groups
+
+
+class ParticipantLimit(ValueError):
+    """A team layout with more DDS participants on this computer than discovery reaches."""
+
+
+def default_followers_per_process(n_followers, simulator=True):
+    """
+    Followers per process when not asked (issue #21).
+
+    Hardware: 1 (a follower runs on its robot's computer).  A simulated team of at most
+    :data:`FOLLOWERS_PER_TEAM_PROCESS` followers: 1 (one ``follower_controller`` each);
+    a larger one: balanced ``follower_team`` groups of at most that many.
+    """
+    n = int(n_followers)
+    if not simulator or n <= FOLLOWERS_PER_TEAM_PROCESS:
+        return 1
+    groups = -(-n // FOLLOWERS_PER_TEAM_PROCESS)
+    return -(-n // groups)
+
+
+def check_participants(specs, others=1, limit=MAX_LOCAL_PARTICIPANTS):
+    """
+    Raise :class:`ParticipantLimit` if ``specs`` + ``others`` exceed ``limit`` participants.
+
+    Every node process is one DDS participant; ``others`` counts the rest on this
+    computer (the bringup's own node).  Only for localhost discovery.
+    """
+    count = len(specs) + int(others)
+    if count > limit:
+        followers = sum(len([a for a in s.arguments if ':' not in a]) if s.executable == TEAM
+                        else 1 for s in specs
+                        if s.executable in (TEAM, 'follower_controller'))
+        raise ParticipantLimit(
+            f'{count} DDS participants (processes) on this computer, but with '
+            f'ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST Fast DDS discovers at most {limit} '
+            '(maxInitialPeersRange): participants beyond never find each other (followers '
+            f'without a reference); host the {followers} followers in fewer processes '
+            '(--followers-per-process)')
+
+
+FIGURE_EIGHT = {'type': 'figure_eight', 'center': [0.0, 0.0], 'amplitude': 15.0,
+                'omega': 0.03}   # as config/team_8_figure_eight.yaml: peak speed 0.64 m/s
+
+
+def figure_eight_team(n_robots, per_row=4, spacing=1.5, behind=1.0):
+    """
+    Return the parameter-file document of ``n_robots`` followers on a figure-eight leader.
+
+    The slots form a grid behind the leader (issue #21): rows of ``per_row`` followers,
+    ``spacing`` m apart across and between rows, the first row ``spacing`` m behind the
+    leader; follower ``j`` sits in row ``j // per_row``.  Formation vector of a slot
+    ``b`` m behind and ``y`` m to the left of the leader, in the follower's own frame
+    (eq. (9)): ``rho = hypot(b, y)``, ``theta = atan2(-y, b)``.  Initial poses:
+    ``behind`` m behind (along -x) the slot at t = 0, heading pi/4 (the leader's).
+
+    Parameters
+    ----------
+    n_robots : int
+        Followers.
+    per_row : int
+        Followers per row.
+    spacing : float
+        m between neighbouring slots (across and between rows).
+    behind : float
+        m from each initial pose to its slot.
+
+    Returns
+    -------
+    dict
+        The document (``/**``, ``/virtual_leader``, ``/plant_simulator``, one section
+        per follower), to be loaded after the variant's files.
+
+    """
+    import math
+    n_robots, per_row = int(n_robots), int(per_row)
+    if n_robots < 1 or per_row < 1:
+        raise ValueError(f'need at least one follower and one per row, got {n_robots}, '
+                         f'{per_row}')
+    heading = math.pi / 4.0   # the leader's at t = 0 (x = A sin wt, y = A/2 sin 2wt)
+    names = [f'follower_{j + 1}' for j in range(n_robots)]
+    poses, sections = {}, {}
+    for j, name in enumerate(names):
+        row, column = divmod(j, per_row)
+        width = min(per_row, n_robots - row * per_row)
+        b = spacing * (row + 1)
+        y = spacing * (column - (width - 1) / 2.0)
+        rho, theta = math.hypot(b, y), math.atan2(-y, b)
+        slot = (-b * math.cos(heading) - y * math.sin(heading),
+                -b * math.sin(heading) + y * math.cos(heading))
+        poses[name] = [round(slot[0] - behind, 6), round(slot[1], 6), heading]
+        sections[f'/{name}/follower_controller'] = {'ros__parameters': {'formation': {
+            'rho': round(rho, 12), 'theta': round(theta, 12)}}}
+    document = {
+        '/**': {'ros__parameters': {'scenario_name': f'team_{n_robots}_figure_eight',
+                                    'scenario_duration': 120.0, 'robots': names}},
+        '/virtual_leader': {'ros__parameters': {'leader': dict(FIGURE_EIGHT)}},
+        '/plant_simulator': {'ros__parameters': {'initial_poses': poses}}}
+    document.update(sections)
+    return document
+
+
+def write_figure_eight_team(n_robots, path, per_row=4, spacing=1.5, behind=1.0):
+    """Write :func:`figure_eight_team` to ``path`` (a ROS 2 parameter file); return it."""
+    import yaml
+    document = figure_eight_team(n_robots, per_row, spacing, behind)
+    with open(path, 'w') as stream:
+        stream.write(f'# {n_robots} followers behind a figure-eight virtual leader '
+                     '(lemniscate of Gerono), issue #21.\n'
+                     '# Written by wmr_formation_ros.bringup.team.write_figure_eight_team: '
+                     f'slots on a grid behind\n# the leader (rows of {per_row}, {spacing} m '
+                     f'apart), initial poses {behind} m behind (along -x) their slots.\n'
+                     '# Loaded after config/paper.yaml and config/corrections.yaml like the '
+                     "paper's scenarios.\n")
+        yaml.safe_dump(document, stream, sort_keys=False, default_flow_style=None)
+    return path
+
+
 def safety_neighbours(scenario):
     """
     Return the ``safety.neighbours`` a team's followers get from the bringup, or None.
@@ -320,29 +441,19 @@ def team_specs(config, variant='default', simulator=True, lockstep=False, durati
         raise ValueError(f'followers_per_process must be >= 1, not {per}')
     remaps = [r if isinstance(r, Remap) else parse_remap(r) for r in remaps]
     topics = team_topics(scenario.robots, remaps, simulator)   # ValueError: bad remaps
-    neighbours = safety_neighbours(scenario)
-    if neighbours is not None:   # the filter hears the team (issue #22)
-        follower_params += (('safety.neighbours', neighbours),)
-    filtered = any(scenario.follower_params(r).get('safety.enabled') is True
-                   for r in scenario.robots)
-
-    def heard(robot):   # the neighbours' pose remaps of robot's follower
-        return neighbour_remaps(topics, robot) if filtered else ()
     if per == 1:
         for robot in scenario.robots:
             specs.append(ProcessSpec('follower_controller', 'follower_controller',
                                      f'/{robot}', files, follower_params,
                                      remaps=tuple((r.source, r.target) for r in remaps
-                                                  if r.robot == robot) + heard(robot)))
+                                                  if r.robot == robot)))
     else:
         robots = scenario.robots
         for j in range(0, len(robots), per):
             group = robots[j:j + per]
             specs.append(ProcessSpec(TEAM, f'{TEAM}_{j // per + 1}', '', files,
                                      follower_params, tuple(group) + tuple(
-                                         r.argument() for r in remaps if r.robot in group)
-                                     + tuple(Remap(robot, src, dst).argument()
-                                             for robot in group for src, dst in heard(robot))))
+                                         r.argument() for r in remaps if r.robot in group)))
     if guard is None:
         guard = not simulator and 'arena.x' in scenario.merged.get(WILDCARD, {})
     if guard:   # it watches the poses and commands where the followers' remaps put them

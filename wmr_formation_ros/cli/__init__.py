@@ -34,7 +34,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def run_one(scenario, controller, variant, output, duration=None, seed=None, config=(),
-            figures=True, progress=False):
+            figures=True, progress=False, overrides=None, runs=None):
     """
     Simulate one scenario offline and write its result directory.
 
@@ -58,6 +58,10 @@ def run_one(scenario, controller, variant, output, duration=None, seed=None, con
         Write ``fig5.png``.
     progress : bool
         Show a progress bar.
+    overrides : dict, optional
+        Dotted parameters set for every node (``/**``) after the files.
+    runs : dict, optional
+        Receives ``{output: RunResult}`` (for figures across runs).
 
     Returns
     -------
@@ -65,8 +69,10 @@ def run_one(scenario, controller, variant, output, duration=None, seed=None, con
         The run's metrics (:func:`wmr_formation_ros.core.metrics.compute_metrics`).
 
     """
-    overrides = {'sensor.seed': int(seed)} if seed is not None else None
-    sc = Scenario.load(scenario, variant, extra=config, overrides=overrides)
+    overrides = dict(overrides or {})
+    if seed is not None:
+        overrides['sensor.seed'] = int(seed)
+    sc = Scenario.load(scenario, variant, extra=config, overrides=overrides or None)
     bar = None
     if progress:
         from functools import partial
@@ -80,6 +86,8 @@ def run_one(scenario, controller, variant, output, duration=None, seed=None, con
             'files': sc.files, 'robots': result.robots, 'wall_time_s': wall,
             'seed': int(sc.simulator_params()['sensor.seed'])}
     save_run(output, result.series, result.metrics, info)
+    if runs is not None:
+        runs[str(output)] = result
     if figures:
         from ..records.plotting import plot_run
         plot_run(result.series, result.robots, Path(output) / 'fig5.png',
@@ -112,11 +120,40 @@ def cmd_simulate(args):
             scenario.duration   # noqa: B018 - a missing scenario_duration fails here
     except (ValueError, KeyError, TypeError) as exc:
         raise UsageError(config_error(exc, files)) from None
+    if args.compare_safety:
+        return _compare_safety(args, scenario)
     metrics = run_one(args.scenario, args.controller, args.variant, args.output, args.duration,
                       args.seed, args.params_file, figures=not args.no_figures, progress=True)
     print(format_summary(metrics, f'scenario {args.scenario}, {args.controller} controller, '
                                   f'{args.variant} configuration'))
     print(f'results in {args.output}')
+    return 0
+
+
+def _compare_safety(args, scenario):
+    """``simulate --compare-safety``: the run with and without the safety filter."""
+    from ..core.safety import SafetyOptions
+    options = [SafetyOptions.from_params(scenario.follower_params(r)) for r in scenario.robots]
+    if not any(o.enabled for o in options):
+        raise UsageError(f'{args.scenario}: --compare-safety needs safety.enabled: true for '
+                         'some follower')
+    out = Path(args.output)
+    runs = {}
+    labels = {out / 'with_filter': 'with the filter',
+              out / 'without_filter': 'without the filter'}
+    for path, enabled in zip(labels, (None, {'safety.enabled': False})):
+        metrics = run_one(args.scenario, args.controller, args.variant, path, args.duration,
+                          args.seed, args.params_file, figures=not args.no_figures,
+                          progress=True, overrides=enabled, runs=runs)
+        print(format_summary(metrics, f'scenario {args.scenario}, {labels[path]}'))
+        print(f"  minimum distance between two robots {metrics['team']['min_distance_m']:.3f} m"
+              f"; longest recovery to 2 cm: {_cell(metrics.get('max_recovery_s'), 2)} s")
+    if not args.no_figures:
+        from ..records.plotting import plot_min_distance
+        plot_min_distance({labels[p]: runs[str(p)].series for p in labels},
+                          out / 'min_distance.png', min(o.min_distance for o in options),
+                          f'{Path(str(args.scenario)).stem}: with and without the safety filter')
+    print(f'results in {out}')
     return 0
 
 
@@ -306,6 +343,9 @@ def build_parser():
     p.add_argument('--duration', type=positive_float,
                    help='simulated seconds (default: T_f of the scenario)')
     p.add_argument('--seed', type=int, help='sensor noise seed')
+    p.add_argument('--compare-safety', action='store_true',
+                   help='run it with its safety filter and again without (OUTPUT/with_filter, '
+                   'OUTPUT/without_filter) and draw OUTPUT/min_distance.png')
     p.add_argument('--no-figures', action='store_true')
     p.add_argument('--output', required=True, help='result directory')
     p.set_defaults(func=cmd_simulate)

@@ -7,8 +7,12 @@ coefficients, sensor noise, pose delay and drop).  :func:`run` stacks the robots
 of all members into one batch of robots with per-robot gains, plants and leader
 references, and integrates them with the compiled kernel
 (:func:`.kernel.run_batch`), robots in parallel over the cores, in blocks of
-control steps.  Robots never interact, so every member's result equals its own
-separate run bit for bit (tested).
+control steps.  Robots of different members never interact, so every member's
+result equals its own separate run bit for bit (tested).  Robots of one member
+interact only through the safety filter (``safety.*``): such teams run in the
+coupled kernel (:func:`.kernel.run_team`, members in parallel), where each follower
+hears its team-mates' measured poses.  Scheduled formation changes
+(``formation.changes.*``) are precomputed per step and robot.
 
 Per control step ``k`` of a robot (``t_k = k T_c``): the sensor measures the true
 pose with the member's seeded noise (yaw through a quaternion, as a PoseStamped
@@ -25,9 +29,11 @@ import numpy as np
 
 from . import kernel as K
 from .controllers import build_controller
+from .formation_schedule import sample_formation, ScheduledChanges
 from .leader import build_leader
 from .model import RobotParameters
 from .plant import plant_coefficients, PlantOptions, SensorOptions, substeps
+from .safety import SafetyOptions
 from .timing import to_ns
 
 BLOCK_STEPS = 512
@@ -121,6 +127,8 @@ class BatchResult:
     period: float
     steps: int
     series: dict = None        # with record=True: see run()
+    coupled: np.ndarray = None  # (R,) bool: robot ran in the coupled kernel (run_team)
+    formation: np.ndarray = None   # (S, R, 6) formation rows (S = 1: constant)
 
     def robots(self, m):
         """Slice of member ``m``'s robots."""
@@ -135,7 +143,15 @@ class BatchResult:
         window start; ``rms_e_last``/``max_e_last`` over the last window;
         ``max_abs_u_commanded_late`` after the command window start;
         ``saturated_share``: periods whose command exceeded the limit / periods;
-        ``settling_time_s`` (NaN if never); ``diverged`` (bool).
+        ``settling_time_s`` (NaN if never); ``diverged`` (bool); for robots of coupled
+        teams (NaN otherwise): ``min_pair_distance`` (m, true distance to the nearest
+        team-mate over the run until it diverged),
+        ``safety_filtered_share`` and ``safety_braking_share`` (periods the filter
+        changed the command / braked, per period), ``min_safety_margin`` (m, smallest
+        ``|c_i - c_j| - (D + 2 l)`` the filter saw; inf when none was in range);
+        ``max_recovery_s``: the longest time from the start and from the end of each
+        formation change until ``||e||`` was below ``kernel.RECOVERY_ERROR`` (2 cm),
+        inf if it was not at the end.
         """
         a = self.acc
         steps = np.maximum(a[:, K.A_STEPS], 1.0)
@@ -168,6 +184,18 @@ class BatchResult:
         for key, value in out.items():   # a diverged robot has no meaningful figures
             if key != 'diverged':
                 value[diverged] = np.inf
+        # teams that hear each other (run(..., distances=True) or a follower's safety filter)
+        coupled = self.coupled if self.coupled is not None else np.zeros(len(a), dtype=bool)
+        out['min_pair_distance'] = np.where(coupled, a[:, K.A_MIN_DIST], np.nan)
+        out['safety_filtered_share'] = np.where(coupled, a[:, K.A_SAFE_FILTERED] / steps, np.nan)
+        out['safety_braking_share'] = np.where(coupled, a[:, K.A_SAFE_BRAKING] / steps, np.nan)
+        out['min_safety_margin'] = np.where(coupled, a[:, K.A_MIN_MARGIN], np.nan)
+        # longest time to be back within 2 cm after the start or a formation change's end;
+        # inf when the robot was still out at the end of the run
+        waiting = a[:, K.A_RECOVER_FROM] >= 0.0
+        out['max_recovery_s'] = np.where(waiting, np.inf,
+                                         np.maximum(a[:, K.A_MAX_RECOVERY], 0.0) * self.period)
+        out['max_recovery_s'][diverged] = np.inf
         return out
 
 
@@ -219,11 +247,19 @@ def _member_arrays(member, period_ns, steps):
     scale = np.array([sensor.position_noise_std, sensor.position_noise_std,
                       sensor.heading_noise_std]) * member.noise_scale
     ref, full = leader_reference(member.leader, period_ns, steps)
-    return ctrls, plant_opts, coeffs, sensor, scale, ref, full
+    changes = [ScheduledChanges.from_params(view) for view in views]
+    form = None
+    if any(len(c) for c in changes):   # the formation of every step (formation.changes.*)
+        times = np.arange(steps) * period_ns * 1e-9
+        form = np.stack([sample_formation(float(view['formation.rho']),
+                                          float(view['formation.theta']), c, times)
+                         for view, c in zip(views, changes)], axis=1)
+    safety = np.array([SafetyOptions.from_params(view).row() for view in views])
+    return ctrls, plant_opts, coeffs, sensor, scale, ref, full, form, safety
 
 
 def run(members, duration, windows=(5.0, 1.0, 20.0), record=False, block=BLOCK_STEPS,
-        progress=None, parallel=None):
+        progress=None, parallel=None, distances=False):
     """
     Integrate every member's closed loop for ``duration`` seconds in one batch.
 
@@ -245,7 +281,11 @@ def run(members, duration, windows=(5.0, 1.0, 20.0), record=False, block=BLOCK_S
     progress : callable, optional
         ``progress(total_steps)`` returning an object with ``update(n)``, ``close()``.
     parallel : bool, optional
-        Robots in parallel threads (default: with 32 robots or more).
+        Robots (coupled teams: members) in parallel threads (default: with 32 robots
+        or more).
+    distances : bool
+        Track every robot's true distance to its nearest team-mate even in teams
+        without the safety filter (``min_pair_distance``).
 
     Returns
     -------
@@ -253,7 +293,19 @@ def run(members, duration, windows=(5.0, 1.0, 20.0), record=False, block=BLOCK_S
         With ``record``, ``series`` holds ``pose``, ``pose_measured`` (steps, R, 3),
         the kernel's two-component series (``u``, ``u_commanded``, ``e_measured``,
         ``z_dot_hat``, ``v_hat``, ``w_norm``, ``alpha_m``, ``error_signal``, ``v``:
-        (steps, R, 2)) and ``leader`` (steps, M, 9).
+        (steps, R, 2)), ``leader`` (steps, M, 9), ``formation`` (steps, R, 6: rho,
+        theta and their rates at every step); coupled teams add (steps, R)
+        ``safety_status`` (``kernel.SAFETY_*``; -1 without the filter, NaN when the
+        controller did not run), ``safety_margin``, ``safety_wall_margin`` (m) and
+        ``min_distance`` (m, true distance to the nearest team-mate).
+
+    Followers with ``formation.changes.*`` change their formation at those times
+    (:class:`.formation_schedule.ScheduledChanges`, the follower node's schedule);
+    the controller of step ``k`` sees the formation of the step it measures.  When
+    any follower has ``safety.enabled`` (or with ``distances``), the batch runs the
+    coupled kernel (:func:`.kernel.run_team`: each follower hears its team-mates'
+    measured poses and filters its voltages); robots without the filter run the
+    same arithmetic as in the uncoupled kernel, bit for bit.
 
     """
     if not members:
@@ -283,8 +335,23 @@ def run(members, duration, windows=(5.0, 1.0, 20.0), record=False, block=BLOCK_S
     table = np.concatenate([c.table for part in parts for c in part[0]])
     inv_width = np.ascontiguousarray(np.concatenate([c.inv_width_sq for part in parts
                                                      for c in part[0]]))
-    form = np.ascontiguousarray(np.concatenate([c.form for part in parts for c in part[0]]))
-    form[:, 2:] = 0.0   # constant formations
+    form = np.ones((n, K.N_FORM_BATCH))
+    form[:, :K.N_FORM] = np.concatenate([c.form for part in parts for c in part[0]])
+    form[:, 2:K.N_FORM] = 0.0   # constant formations (settled)
+    if any(part[7] is not None for part in parts):   # scheduled formation changes
+        rows = np.empty((steps,) + form.shape)
+        for m, part in enumerate(parts):
+            sl = slice(offsets[m], offsets[m + 1])
+            if part[7] is None:
+                rows[:, sl] = form[sl]
+            else:
+                rows[:, sl, :K.N_FORM] = part[7]
+                rows[:, sl, K.F_SETTLED] = ~np.any(part[7][:, :, 2:] != 0.0, axis=2)
+        form = rows
+    else:
+        form = form[None]
+    safety = np.ascontiguousarray(np.concatenate([part[8] for part in parts]))
+    coupled = bool(distances) or bool(np.any(safety[:, K.SAFE_ENABLED] != 0.0))
     coeffs = np.ascontiguousarray(np.concatenate([part[2] for part in parts]))
     noise_scale = np.concatenate([np.tile(part[4], (m.n, 1)) for m, part in zip(members, parts)])
     world = np.repeat(np.arange(len(members)), counts)
@@ -312,6 +379,10 @@ def run(members, duration, windows=(5.0, 1.0, 20.0), record=False, block=BLOCK_S
     out = np.zeros((n, K.N_OUT))
     acc = np.zeros((n, K.N_ACC))
     acc[:, K.A_LAST_ABOVE] = -1.0
+    acc[:, K.A_MIN_DIST] = np.inf
+    acc[:, K.A_MIN_MARGIN] = np.inf
+    acc[:, K.A_RECOVER_FROM] = 0.0   # the start counts as a change
+    acc[:, K.A_MAX_RECOVERY] = -1.0
     t_plant = np.zeros(n)
     nsub, sub_dt = substeps(period, opts0.dt)
     rk4 = opts0.integrator == 'rk4'
@@ -328,6 +399,15 @@ def run(members, duration, windows=(5.0, 1.0, 20.0), record=False, block=BLOCK_S
         rec2 = np.empty((K.N_SERIES2, 1, 1, 2))
     parallel = n >= 32 if parallel is None else parallel
     fn = K.batch_function(parallel)
+    team = ()
+    if coupled:
+        fn = K.team_function(parallel)
+        mates = max(int(counts.max()) - 1, 1)
+        rec_safe = (np.full((K.N_SERIES_SAFE, steps, n), np.nan) if record
+                    else np.empty((K.N_SERIES_SAFE, 1, 1)))
+        team = (offsets.astype(np.int64), safety, np.full((n, mates, 4), np.nan),
+                np.zeros((n, mates, 4)), np.zeros(n, dtype=np.int64), np.zeros((n, K.N_INFO)),
+                rec_safe)
     ticker = progress(steps) if progress else None
     for k0 in range(0, steps, block):
         k1 = min(steps, k0 + block)
@@ -340,19 +420,28 @@ def run(members, duration, windows=(5.0, 1.0, 20.0), record=False, block=BLOCK_S
         fn(k0, k1, period, nsub, sub_dt, rk4, t_plant, world, ref, noise, noise_scale, delay,
            drop, table, form, rbf.centers, inv_width, rbf.code, coeffs, p, v, u_hold,
            dt_acc, hist, state, flags, w, inp, out, win_steps, acc, record, rec_pose,
-           rec_meas, rec2)
+           rec_meas, rec2, *team)
         if ticker is not None:
             ticker.update(k1 - k0)
     if ticker is not None:
         ticker.close()
     alpha = state[:, K.S_ALPHA:K.S_ALPHA + 2].copy()
-    result = BatchResult(list(members), offsets, acc, w, alpha, period, steps)
+    result = BatchResult(list(members), offsets, acc, w, alpha, period, steps,
+                         coupled=np.full(n, coupled), formation=form)
     if record:
         names = ('u', 'u_commanded', 'e_measured', 'z_dot_hat', 'v_hat', 'w_norm', 'alpha_m',
                  'error_signal', 'v')
         series = {name: rec2[i] for i, name in enumerate(names)}
         series.update(pose=rec_pose, pose_measured=rec_meas,
                       leader=np.stack([part[6] for part in parts], axis=1),
-                      t=np.arange(steps) * period_ns * 1e-9)
+                      t=np.arange(steps) * period_ns * 1e-9,
+                      formation=np.broadcast_to(form[:, :, :K.N_FORM],
+                                                (steps,) + (n, K.N_FORM)))
+        if coupled:
+            rec_safe = team[-1]
+            series.update(safety_status=rec_safe[K.RS_STATUS],
+                          safety_margin=rec_safe[K.RS_MARGIN],
+                          safety_wall_margin=rec_safe[K.RS_WALL],
+                          min_distance=rec_safe[K.RS_DISTANCE])
         result.series = series
     return result

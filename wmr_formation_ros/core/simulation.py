@@ -180,7 +180,29 @@ def simulate(scenario, controller=None, duration=None, progress=None):
     series['leader'] = leader[:, 0:3]
     series['leader_dot'] = leader[:, 3:6]
     series['leader_ddot'] = leader[:, 6:9]
-    rho, theta = scenario.formation()
-    series.update(derive(series['pose'], series['v'], series['leader'], rho, theta))
+    form = rec['formation']   # (K, N, 6): the formation of every step (formation.changes.*)
+    series.update(derive(series['pose'], series['v'], series['leader'], form[..., 0],
+                         form[..., 1]))
+    for key in ('safety_status', 'safety_margin', 'safety_wall_margin', 'min_distance'):
+        if key in rec:      # a team whose followers filter (safety.enabled)
+            series[key] = rec[key]
+    if np.any(form[..., 2:] != 0.0):
+        series['formation'] = np.ascontiguousarray(form)
     metrics = compute_metrics(series, scenario.robots)
+    metrics.update(_safety_metrics(result, series))
     return RunResult(series, metrics, list(scenario.robots), kind)
+
+
+def _safety_metrics(result, series):
+    """Run metrics of the formation changes and, with the filter, of the filter."""
+    met = result.robot_metrics()
+    worst = float(np.max(met['max_recovery_s']))
+    out = {'max_recovery_s': worst if np.isfinite(worst) else None}   # None: not recovered
+    if 'min_distance' in series:
+        status = series['safety_status']
+        out.update(min_pair_distance=float(np.nanmin(series['min_distance'])),
+                   safety_filtered_share=float(np.max(met['safety_filtered_share'])),
+                   safety_braking_share=float(np.max(met['safety_braking_share'])),
+                   safety_status_counts={int(c): int(np.sum(status == c))
+                                         for c in np.unique(status[np.isfinite(status)])})
+    return out

@@ -75,3 +75,56 @@ def plot_overview(series, robots, path, title=''):
     _time_panel(axes[2], series['t'], series['u'], robots, 'wheel voltages (V)')
     axes[1].legend(fontsize=6, ncol=2)
     return save_figure(fig, path, title)
+
+
+def plot_min_distance(runs, path, min_distance=None, title=''):
+    """
+    Minimum pairwise distance of a team over time, one line per run (issue #22's figure).
+
+    Parameters
+    ----------
+    runs : dict
+        label -> series dict with ``t`` (K,) and ``pose`` (K, N, 3) (true poses);
+        e.g. ``{'with the filter': ..., 'without the filter': ...}``.
+    path : path
+        PNG to write.
+    min_distance : float, optional
+        m, ``safety.min_distance``: drawn as a horizontal line.
+    title : str
+        Figure title.
+
+    Returns
+    -------
+    pathlib.Path
+
+    """
+    fig, axes = plt.subplots(1, 2, figsize=(13, 4.5))
+    ax = axes[0]
+    for label, series in runs.items():
+        ax.plot(series['t'], pair_distance(series['pose']), lw=1.2, label=label)
+    if min_distance is not None:
+        ax.axhline(min_distance, color='r', ls=':', lw=1.2,
+                   label=f'safety.min_distance {min_distance:g} m')
+    ax.set(title='minimum distance between two robots', xlabel='t (s)', ylabel='m')
+    ax.set_ylim(bottom=0.0)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax = axes[1]
+    for label, series in runs.items():
+        e = np.linalg.norm(series['e'], axis=2).max(axis=1) if 'e' in series else None
+        if e is not None:
+            ax.semilogy(series['t'], np.maximum(e, 1e-4), lw=1.0, label=label)
+    ax.axhline(0.02, color='gray', ls=':', lw=1.0, label='2 cm')
+    ax.set(title='largest formation error $\\|e_i\\|$ (m)', xlabel='t (s)')
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return save_figure(fig, path, title)
+
+
+def pair_distance(pose):
+    """Smallest distance between two robots at every sample: ``pose`` (K, N, 3) -> (K,)."""
+    p = np.asarray(pose)[:, :, None, :2] - np.asarray(pose)[:, None, :, :2]
+    d = np.linalg.norm(p, axis=3)
+    n = d.shape[1]
+    d[:, np.arange(n), np.arange(n)] = np.inf
+    return d.min(axis=(1, 2))

@@ -8,7 +8,17 @@ parameter files), ``duration``, ``chunk`` (runs per batch), ``windows``
 spreads of :data:`.core.perturb.PLANT_FACTORS`: factor uniform in ``1 +- spread``),
 ``initial_pose`` (``position`` m, ``heading`` rad: uniform offsets per follower),
 ``noise_scale`` and ``drop_probability`` (``{low, high}``, uniform) and
-``delay_steps`` (a list to choose from, control periods).
+``delay_steps`` (a list to choose from, control periods).  Formation changes and the
+safety filter (issue #22): ``initial_pose: {arena: true, margin, separation}`` draws
+every start pose uniformly in the scenario's arena (``arena.x``/``arena.y``, ``margin``
+m inside its walls, robots at least ``separation`` m apart, headings uniform);
+``formation_swaps: {count, window: [t0, t1], transition_time}`` swaps the slots of
+``count`` random pairs of followers at random times in the window (the followers'
+``formation.changes.*``); ``safety`` sets ``safety.*`` of every follower (e.g.
+``{enabled: true, min_distance: 0.4}``); ``recovery_time`` (s) is the time within
+which a run must be back within 2 cm after the start and after every change.  Every
+run reports ``min_pair_distance`` (m, the closest two robots came), ``collided``
+(below ``safety.min_distance``), ``max_recovery_s`` and ``recovered``.
 
 Run ``i`` draws everything from ``numpy.random.default_rng([seed, i])`` and its
 sensor uses seed ``seed * 1000003 + i``: a run is reproduced from ``(seed, i)``
@@ -27,17 +37,22 @@ import numpy as np
 import yaml
 
 from ..core import batch
-from ..core.config import resolve_config, scenario_files
+from ..core.config import resolve_config, scenario_files, WILDCARD
 from ..core.lab import lab_version
 from ..core.perturb import perturbed_plant, PLANT_FACTORS
+from ..core.safety import SafetyOptions
 from ..core.simulation import Scenario
 
 RUN_METRICS = ('rms_e1', 'rms_e2', 'rms_e_window', 'max_e_window', 'rms_e_last', 'max_e_last',
                'rms_u1', 'rms_u2', 'max_abs_u_commanded_late', 'saturated_share',
                'max_w1_norm', 'max_w2_norm')
+TEAM_METRICS = {'min_pair_distance': np.min, 'max_recovery_s': np.max,
+                'max_abs_u_applied': np.max, 'safety_filtered_share': np.max,
+                'safety_braking_share': np.max}
+"""Run metrics of a team that hears itself (how each aggregates over the followers)."""
 KNOWN_KEYS = {'runs', 'seed', 'scenario', 'controller', 'variant', 'params_file', 'duration',
               'chunk', 'windows', 'plant', 'initial_pose', 'noise_scale', 'drop_probability',
-              'delay_steps'}
+              'delay_steps', 'safety', 'formation_swaps', 'recovery_time'}
 SENSOR_SEED_STRIDE = 1000003
 LAB_TEMPLATE = 'robustness_lab'   # the distribution a lab file runs on
 
@@ -63,8 +78,12 @@ def load_distribution(path):
         'windows': dict({'transient': 5.0, 'command_after': 1.0, 'last_window': 20.0},
                         **(spec.get('windows') or {})),
         'plant': {k: float(v) for k, v in (spec.get('plant') or {}).items()},
-        'initial_pose': dict({'position': 0.0, 'heading': 0.0}, **(spec.get('initial_pose')
-                                                                   or {})),
+        'initial_pose': dict({'position': 0.0, 'heading': 0.0, 'arena': False, 'margin': 0.3,
+                              'separation': 0.0}, **(spec.get('initial_pose') or {})),
+        'formation_swaps': dict({'count': 0, 'window': [0.0, 0.0], 'transition_time': None},
+                                **(spec.get('formation_swaps') or {})),
+        'safety': {str(k): v for k, v in (spec.get('safety') or {}).items()},
+        'recovery_time': float(spec.get('recovery_time', 10.0)),
         'noise_scale': dict({'low': 1.0, 'high': 1.0}, **(spec.get('noise_scale') or {})),
         'drop_probability': dict({'low': 0.0, 'high': 0.0},
                                  **(spec.get('drop_probability') or {})),
@@ -115,11 +134,57 @@ def sample_run(spec, scenario, index):
     offsets[:, 2] = rng.uniform(-head, head, size=n) if head > 0 else 0.0
     ns = spec['noise_scale']
     dp = spec['drop_probability']
-    return {'factors': factors, 'pose_offsets': offsets.tolist(),
-            'noise_scale': float(rng.uniform(ns['low'], ns['high'])),
-            'delay_steps': int(rng.choice(spec['delay_steps'])),
-            'drop_probability': float(rng.uniform(dp['low'], dp['high'])),
-            'sensor_seed': int(spec['seed'] * SENSOR_SEED_STRIDE + index)}
+    out = {'factors': factors, 'pose_offsets': offsets.tolist(),
+           'noise_scale': float(rng.uniform(ns['low'], ns['high'])),
+           'delay_steps': int(rng.choice(spec['delay_steps'])),
+           'drop_probability': float(rng.uniform(dp['low'], dp['high'])),
+           'sensor_seed': int(spec['seed'] * SENSOR_SEED_STRIDE + index)}
+    # drawn after the above, so that a distribution without them keeps its runs
+    if spec['initial_pose']['arena']:
+        out['initial_poses'] = _arena_poses(rng, spec['initial_pose'], scenario).tolist()
+    swaps = spec['formation_swaps']
+    if int(swaps['count']) > 0:
+        if n < 2:
+            raise ValueError('formation_swaps needs at least two followers')
+        t0, t1 = (float(x) for x in swaps['window'])
+        times = np.sort(rng.uniform(t0, t1, size=int(swaps['count'])))
+        out['swaps'] = [(float(t), *(int(j) for j in rng.choice(n, size=2, replace=False)))
+                        for t in times]
+    return out
+
+
+def _arena_poses(rng, spec, scenario, tries=10000):
+    """Start poses (N, 3) uniform in the scenario's arena, ``separation`` m apart."""
+    shared = scenario.merged.get(WILDCARD, {})
+    if 'arena.x' not in shared or 'arena.y' not in shared:
+        raise ValueError('initial_pose.arena needs arena.x and arena.y in /** (a lab file)')
+    margin, sep = float(spec['margin']), float(spec['separation'])
+    (x0, x1), (y0, y1) = shared['arena.x'], shared['arena.y']
+    n = len(scenario.robots)
+    for _ in range(tries):
+        xy = np.column_stack([rng.uniform(x0 + margin, x1 - margin, n),
+                              rng.uniform(y0 + margin, y1 - margin, n)])
+        d = np.linalg.norm(xy[:, None] - xy[None], axis=2)
+        if n < 2 or d[~np.eye(n, dtype=bool)].min() >= sep:
+            return np.column_stack([xy, rng.uniform(-np.pi, np.pi, n)])
+    raise ValueError(f'initial_pose: {n} robots {sep:g} m apart do not fit in the arena')
+
+
+def _swap_changes(views, swaps, transition_time):
+    """Write the swaps ``(t, i, j)`` into the followers' ``formation.changes.*``."""
+    slots = [(float(v['formation.rho']), float(v['formation.theta'])) for v in views]
+    changes = [[] for _ in views]
+    for t, i, j in swaps:
+        slots[i], slots[j] = slots[j], slots[i]
+        changes[i].append((t, *slots[i]))
+        changes[j].append((t, *slots[j]))
+    for view, own in zip(views, changes):
+        if own:
+            view['formation.changes.time'] = [c[0] for c in own]
+            view['formation.changes.rho'] = [c[1] for c in own]
+            view['formation.changes.theta'] = [c[2] for c in own]
+            if transition_time is not None:
+                view['formation.transition_time'] = float(transition_time)
 
 
 def _scenario(spec):
@@ -139,16 +204,25 @@ def run_chunk(spec, indices):
     for i in indices:
         s = sample_run(spec, sc, i)
         plant = perturbed_plant(sim, s['factors'], len(sc.robots)) if s['factors'] else None
-        members.append(batch.Member.from_scenario(
+        member = batch.Member.from_scenario(
             sc, spec['controller'], plant=plant, seed=s['sensor_seed'],
             noise_scale=s['noise_scale'], delay_steps=s['delay_steps'],
-            drop_probability=s['drop_probability'], tag=i))
-        members[-1].initial_poses = sc.initial_poses() + np.array(s['pose_offsets'])
+            drop_probability=s['drop_probability'], tag=i)
+        member.followers = [dict(view, **{f'safety.{k}': v for k, v in spec['safety'].items()})
+                            for view in member.followers]
+        _swap_changes(member.followers, s.get('swaps', ()),
+                      spec['formation_swaps']['transition_time'])
+        if 'initial_poses' in s:
+            member.initial_poses = np.array(s['initial_poses'])
+        else:
+            member.initial_poses = sc.initial_poses() + np.array(s['pose_offsets'])
+        members.append(member)
         samples.append(s)
     w = spec['windows']
     res = batch.run(members, duration, windows=(float(w['transient']),
                                                 float(w['command_after']),
-                                                float(w['last_window'])))
+                                                float(w['last_window'])),
+                    distances=len(sc.robots) > 1)
     met = res.robot_metrics()
     rows = []
     for m, (i, s) in enumerate(zip(indices, samples)):
@@ -159,6 +233,13 @@ def run_chunk(spec, indices):
         row['diverged'] = bool(met['diverged'][sl].any())
         for key in RUN_METRICS:   # the worst follower of the run
             row[key] = float(np.max(met[key][sl]))
+        if len(sc.robots) > 1:
+            for key, reduce in TEAM_METRICS.items():
+                row[key] = float(reduce(met[key][sl]))
+            limit = min(SafetyOptions.from_params(v).min_distance for v in members[m].followers)
+            row['collided'] = bool(row['min_pair_distance'] < limit)
+            row['recovered'] = bool(row['max_recovery_s'] <= spec['recovery_time'])
+            row['swaps'] = len(s.get('swaps', ()))
         rows.append(row)
     return rows
 
@@ -211,7 +292,12 @@ def run_study(spec, jobs=None, scheduler=None, progress=True):
 def summarize(rows, percentiles=(5, 50, 95, 99)):
     """Percentiles of every run metric (finite runs) and the count of diverged runs."""
     out = {'runs': len(rows), 'diverged': int(sum(r['diverged'] for r in rows))}
-    for key in RUN_METRICS:
+    if rows and 'collided' in rows[0]:
+        out.update(collided=int(sum(r['collided'] for r in rows)),
+                   not_recovered=int(sum(not r['recovered'] for r in rows)),
+                   min_pair_distance=float(min(r['min_pair_distance'] for r in rows)),
+                   max_abs_u_applied=float(max(r['max_abs_u_applied'] for r in rows)))
+    for key in RUN_METRICS + tuple(k for k in TEAM_METRICS if rows and k in rows[0]):
         values = np.array([r[key] for r in rows if math.isfinite(r[key])])
         out[key] = ({f'p{p}': float(np.percentile(values, p)) for p in percentiles}
                     if values.size else None)
@@ -275,6 +361,9 @@ def register(sub):
     p.add_argument('--scheduler', metavar='ADDRESS', help='Dask distributed scheduler address')
     p.add_argument('--only-run', type=int, metavar='I',
                    help='run only run I and print its row (reproduce one run)')
+    p.add_argument('--no-safety', action='store_true',
+                   help="every follower's safety.enabled false: the same runs without the "
+                        'safety filter (how many collide)')
     p.add_argument('--no-figures', action='store_true')
     p.set_defaults(func=cmd_robustness)
 
@@ -293,6 +382,8 @@ def cmd_robustness(args):
         raise UsageError(f'{args.distribution}: {message}') from None
     if args.runs is not None:
         spec['runs'] = int(args.runs)
+    if args.no_safety:
+        spec['safety'] = dict(spec['safety'], enabled=False)
     if args.only_run is not None:
         print(json.dumps(run_chunk(spec, [int(args.only_run)])[0], indent=1))
         return 0
@@ -301,6 +392,10 @@ def cmd_robustness(args):
     summary = write_outputs(spec, rows, args.output, time.perf_counter() - start,
                             figures=not args.no_figures)
     p95 = summary['rms_e_last']['p95'] if summary['rms_e_last'] else float('nan')
+    if 'collided' in summary:
+        print(f"{summary['collided']} runs below safety.min_distance (closest "
+              f"{summary['min_pair_distance']:.3f} m), {summary['not_recovered']} not back "
+              f"within 2 cm in {spec['recovery_time']:g} s after the start or a change")
     print(f"{summary['runs']} runs, {summary['diverged']} diverged; rms ||e|| last "
           f"{spec['windows']['last_window']:g} s: p95 {p95:.4f} m; "
           f"{summary['runs_per_minute']:.1f} runs/min; results in {args.output}")
