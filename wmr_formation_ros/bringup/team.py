@@ -25,6 +25,10 @@ scenario ``1``/``2``/``3``, a scenario name or a scenario parameter file, in the
 * ``remaps`` (:func:`parse_remap`, e.g. ``follower_1:pose:=/vrpn_mocap/robot1/pose``)
   remap one topic of one follower (in a ``follower_team`` process: of that node only);
   the visualizer gets the same topics (:mod:`wmr_formation_ros.interface.remaps`);
+* the safety filter (``safety.enabled`` for a follower, issue #22): unless the files
+  set ``safety.neighbours``, every follower gets the team's robots (``-p``, like
+  ``/**``; a follower skips its own name) and follows the other robots' pose remaps
+  (:func:`neighbour_remaps`), so each hears its neighbours where their followers do;
 * hardware with an arena (a lab file, docs/lab_file.md): also the ``team_guard``
   (issue #19), which starts with the team stop latched; the bringup releases it
   (``/team/release``) before it arms the followers;
@@ -441,19 +445,29 @@ def team_specs(config, variant='default', simulator=True, lockstep=False, durati
         raise ValueError(f'followers_per_process must be >= 1, not {per}')
     remaps = [r if isinstance(r, Remap) else parse_remap(r) for r in remaps]
     topics = team_topics(scenario.robots, remaps, simulator)   # ValueError: bad remaps
+    neighbours = safety_neighbours(scenario)
+    if neighbours is not None:   # the filter hears the team (issue #22)
+        follower_params += (('safety.neighbours', neighbours),)
+    filtered = any(scenario.follower_params(r).get('safety.enabled') is True
+                   for r in scenario.robots)
+
+    def heard(robot):   # the neighbours' pose remaps of robot's follower
+        return neighbour_remaps(topics, robot) if filtered else ()
     if per == 1:
         for robot in scenario.robots:
             specs.append(ProcessSpec('follower_controller', 'follower_controller',
                                      f'/{robot}', files, follower_params,
                                      remaps=tuple((r.source, r.target) for r in remaps
-                                                  if r.robot == robot)))
+                                                  if r.robot == robot) + heard(robot)))
     else:
         robots = scenario.robots
         for j in range(0, len(robots), per):
             group = robots[j:j + per]
             specs.append(ProcessSpec(TEAM, f'{TEAM}_{j // per + 1}', '', files,
                                      follower_params, tuple(group) + tuple(
-                                         r.argument() for r in remaps if r.robot in group)))
+                                         r.argument() for r in remaps if r.robot in group)
+                                     + tuple(Remap(robot, src, dst).argument()
+                                             for robot in group for src, dst in heard(robot))))
     if guard is None:
         guard = not simulator and 'arena.x' in scenario.merged.get(WILDCARD, {})
     if guard:   # it watches the poses and commands where the followers' remaps put them
