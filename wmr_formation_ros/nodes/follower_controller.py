@@ -47,14 +47,18 @@ from std_msgs.msg import Bool, Float64MultiArray
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
+from ..core import kernel as K
 from ..core.controllers import build_controller
-from ..core.timing import to_s
+from ..core.formation_schedule import ScheduledChanges
+from ..core.safety import SafetyFilter, SafetyOptions, STATUS_NAMES
+from ..core.timing import to_ns, to_s
 from ..interface import contract
 from ..interface.diagnostics import (failsafe_state, INDEX, pack_state, status_name, unpack_state,
                                      WARN, write_state_record)
 from ..ros import qos
 from ..ros.conversions import (diagnostic_msg, msg_to_pose, msg_to_reference, pose_message,
-                               time_to_ns, voltages_to_joint_state, voltages_to_msg)
+                               reference_leader_ns, time_to_ns, voltages_to_joint_state,
+                               voltages_to_msg)
 from ..ros.graph_report import QoSReports
 from ..ros.parameters import ParameterSet
 from ..ros.runtime import error_message, FormationNode, main_for, write_logs
@@ -62,6 +66,7 @@ from ..ros.specs import follower_specs, MAX_POSE_AGE  # noqa: F401 - MAX_POSE_AG
 from ..supervision import validation as check
 from ..supervision.command_guard import check_joint_names
 from ..supervision.controller_state import reinitialize, transfer_state
+from ..supervision.neighbours import Neighbours
 from ..supervision.pose_age import PoseAges
 from ..supervision.supervisor import (Action, changes_formation, FollowerSupervisor, FormationPlan,
                                       needs_rebuild, SafetyLimits)
@@ -103,9 +108,14 @@ class FollowerController(FormationNode):
         self.controller, warnings = build(view, rho, theta)
         self._warn_55(warnings)
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.safety = SafetyOptions.from_params(view)
+        self.neighbours = self._neighbours(view)
+        self.safety_filter = None   # (gain table, SafetyFilter) of the current controller
+        self.safety_report = SafetyReport()
         self.sup = FollowerSupervisor(SafetyLimits.from_view(view), rho, theta,
                                       view['world_frame'], view['lockstep'], self._now(),
-                                      armed=view['arm_on_start'])
+                                      armed=view['arm_on_start'], neighbours=self.neighbours,
+                                      changes=ScheduledChanges.from_params(view))
         self.quaternion_tolerance = float(view['quaternion_tolerance'])
         pose_class, self.to_pose_stamped = pose_message(view['pose_type'])
         self.ages = PoseAges()
@@ -137,6 +147,15 @@ class FollowerController(FormationNode):
         self.create_subscription(
             pose_class, contract.POSE.name, guard(self._on_pose, 'the pose callback'),
             **self.qos_reports.subscription_kwargs(contract.requested(contract.POSE, lockstep)))
+        for name in (self.neighbours.names if self.neighbours is not None else ()):
+            # the neighbour's contract pose, as its own follower hears it (a remap of
+            # /<neighbour>/pose on this node follows a moved topic, interface.remaps)
+            topic = contract.POSE.of(name)
+            self.create_subscription(
+                pose_class, topic, guard(self._neighbour_callback(name),
+                                         f'the pose callback of neighbour {name}'),
+                **self.qos_reports.subscription_kwargs(
+                    contract.requested(contract.POSE, lockstep), topic))
         self.add_on_set_parameters_callback(guard(
             self._validate, 'the parameter check',
             lambda exc: SetParametersResult(successful=False, reason=f'internal error: {exc}')))
@@ -156,7 +175,24 @@ class FollowerController(FormationNode):
         self.get_logger().info(
             f'{self.controller.name} controller, rho={rho} theta={theta}, '
             f'lockstep={self.sup.lockstep}, pose_timeout={view["pose_timeout"]} s, '
-            + ('armed at start' if view['arm_on_start'] else 'disarmed (call ~/arm)'))
+            + ('armed at start' if view['arm_on_start'] else 'disarmed (call ~/arm)')
+            + (f', safety filter on (neighbours: '
+               f'{", ".join(self.neighbours.names) if self.neighbours else "none"})'
+               if self.safety.enabled else ''))
+
+    def _neighbours(self, view):
+        """Return the filter's :class:`Neighbours` (None without the filter or neighbours)."""
+        names = [str(n).strip('/') for n in view['safety.neighbours']]
+        if not self.safety.enabled:
+            return None
+        if not self.controller.compiled:
+            raise ValueError("parameter 'safety.enabled' needs the compiled kernel (numba)")
+        if len(set(names)) != len(names) or not all(names):
+            raise ValueError(f"parameter 'safety.neighbours' must name robots, each once, "
+                             f'got {names}')
+        names = [n for n in names if n != self.robot]   # one list serves the whole team
+        return Neighbours(names, self.safety, view['world_frame'], to_ns(view['pose_timeout']),
+                          to_ns(view['max_future_stamp'])) if names else None
 
     def _now(self):
         return self.get_clock().now().nanoseconds
@@ -275,7 +311,25 @@ class FollowerController(FormationNode):
             error = None
         except ValueError as exc:
             stamp, frame, ref, error = None, None, None, str(exc)
-        self._act(self.sup.on_reference(stamp, frame, ref, self._now(), self._steady(), error))
+        self._act(self.sup.on_reference(stamp, frame, ref, self._now(), self._steady(), error,
+                                        leader_ns=reference_leader_ns(msg)))
+
+    def _neighbour_callback(self, name):
+        def callback(msg):
+            self._on_neighbour_pose(name, msg)
+        return callback
+
+    def _on_neighbour_pose(self, name, msg):
+        msg = self.to_pose_stamped(msg)
+        stamp = time_to_ns(msg.header.stamp)
+        try:
+            stamp, frame, pose = msg_to_pose(msg, self.quaternion_tolerance)
+            error = None
+        except ValueError as exc:
+            frame, pose, error = None, None, str(exc)
+        now, steady = self._now(), self._steady()
+        self.neighbours.on_pose(name, stamp, frame, pose, now, steady, error)
+        self._act(self.sup.neighbour_arrived(now, steady))
 
     def _on_pose(self, msg):
         msg = self.to_pose_stamped(msg)
@@ -312,6 +366,8 @@ class FollowerController(FormationNode):
     def _flush(self):
         """Write the supervisor's log lines; diagnostics at once when the mode changed."""
         write_logs(self.get_logger(), self.sup.take_logs())
+        if self.neighbours is not None:
+            write_logs(self.get_logger(), self.neighbours.take_logs())
         if self.sup.take_mode_change():
             self._publish_diagnostics()
 
@@ -328,14 +384,30 @@ class FollowerController(FormationNode):
             self._publish_state(failsafe_state(to_s(d.stamp_ns)))
             self.sup.fault(f'non-finite command {np.asarray(out.u_commanded[0]).tolist()}')
             return
+        u = out.u[0]
+        if self.safety.enabled:   # off: the law's voltages untouched (bit for bit)
+            u = self._filter(d)
         # defence in depth, and the voltage ramp after arming
-        u = check.clamp_voltages(out.u[0], c.voltage_limit * d.authority)
+        u = check.clamp_voltages(u, c.voltage_limit * d.authority)
         self._publish_voltages(u, d.stamp_ns)
         row = pack_state(to_s(d.stamp_ns), out)
         row[INDEX['u_r']], row[INDEX['u_l']] = u   # what was sent (the ramp applied)
         self.last_values = unpack_state(row)
         self._publish_state(row)
         self.sup.controlled(out.u_commanded[0], c.voltage_limit)
+
+    def _filter(self, d):
+        """Run the safety filter on the step just computed; return the filtered voltages."""
+        c = self.controller
+        if self.safety_filter is None or self.safety_filter[0] is not c.table:
+            count = len(self.neighbours) if self.neighbours is not None else 0
+            self.safety_filter = (c.table, SafetyFilter(self.safety, c.table, count))
+            self._neighbour_rows = np.full((1, count, 4), np.nan)
+        if d.neighbours is not None:
+            self._neighbour_rows[0] = d.neighbours
+        info = self.safety_filter[1].apply(c.inputs, c.outputs, self._neighbour_rows)
+        self.safety_report.add(info[0])
+        return c.outputs[0, K.O_U:K.O_U + 2].copy()
 
     # -- outputs ------------------------------------------------------------
     def publish_zero(self, stamp_ns=None):
@@ -375,6 +447,15 @@ class FollowerController(FormationNode):
             else:
                 self.get_logger().info('pose age back within max_pose_age')
         ages = self.ages.summary(now)
+        safety = self.safety_report.pairs(self.safety.enabled)
+        if self.neighbours is not None:
+            n = self.neighbours
+            safety += (('neighbours', ' '.join(f'{k}:{v}' for k, v in n.summary(
+                        self.sup.prev_stamp).items())),
+                       ('neighbour_poses_rejected', str(n.counts['rejected'])),
+                       ('neighbour_poses_repeated', str(n.counts['repeated'])),
+                       ('neighbour_poses_out_of_order', str(n.counts['out_of_order'])),
+                       ('neighbours_stale', str(n.counts['stale'])))
         msg = diagnostic_msg(
             now, status_name(self.robot), self.robot, level, message, mode.value,
             self.last_values if mode.reports_values else {},
@@ -384,7 +465,8 @@ class FollowerController(FormationNode):
              ('poses_repeated', str(self.sup.dropped['repeated'])),
              ('poses_out_of_order', str(self.sup.dropped['out_of_order'])),
              ('pose_age_p50_ms', 'nan' if ages is None else f'{ages[0] / 1e6:.3f}'),
-             ('pose_age_max_ms', 'nan' if ages is None else f'{ages[1] / 1e6:.3f}')))
+             ('pose_age_max_ms', 'nan' if ages is None else f'{ages[1] / 1e6:.3f}'))
+            + safety)
         refused = self.qos_reports.status()
         if refused is not None:
             msg.status.append(refused)
@@ -403,6 +485,41 @@ class FollowerController(FormationNode):
             else:
                 self.get_logger().info(f'{len(self.state_rows)} controller states written '
                                        f'to {path}')
+
+
+class SafetyReport:
+    """Summarise the safety filter's steps for the follower's /diagnostics (diagnostics.md)."""
+
+    def __init__(self):
+        self.last = None          # the newest step's kernel info row
+        self.steps = 0            # filtered steps
+        self.filtered = 0         # steps the filter changed the voltages
+        self.braking = 0          # steps it braked (no feasible correction)
+        self.min_margin = np.inf  # m, smallest |c_i - c_j| - (D + 2 l) seen
+
+    def add(self, info):
+        """Take one step's info row (``kernel.I_*``)."""
+        self.last = np.array(info)
+        self.steps += 1
+        status = int(info[K.I_STATUS])
+        self.filtered += status != K.SAFETY_INACTIVE
+        self.braking += status == K.SAFETY_BRAKING
+        self.min_margin = min(self.min_margin, float(info[K.I_MARGIN]))
+
+    def pairs(self, enabled):
+        """Return the ``(key, text)`` pairs of the diagnostics."""
+        if not enabled:
+            return (('safety', 'off'),)
+        last = self.last
+        if last is None:
+            return (('safety', 'idle'),)
+        return (('safety', STATUS_NAMES[int(last[K.I_STATUS])]),
+                ('safety_margin_m', f'{last[K.I_MARGIN]:.4g}'),
+                ('safety_wall_margin_m', f'{last[K.I_WALL_MARGIN]:.4g}'),
+                ('safety_du_v', f'{last[K.I_DU]:.4g}'),
+                ('safety_min_margin_m', f'{self.min_margin:.4g}'),
+                ('safety_filtered_steps', str(self.filtered)),
+                ('safety_braking_steps', str(self.braking)))
 
 
 def main(args=None):

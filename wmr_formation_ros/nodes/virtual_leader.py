@@ -16,6 +16,10 @@ The trajectory is :func:`wmr_formation_ros.core.leader.build_leader` of the node
   step: a follower already holds ``reference(t_{k+1})`` when pose ``k+1``
   arrives (it waits for a reference stamped at or after the pose).
 
+Every reference carries the leader's own time ``t`` (as above; lockstep: its stamp) in
+its point's ``time_from_start``: the followers' scheduled formation changes
+(``formation.changes.time``, issue #22) run on it.
+
 Team start (real time, ``autostart`` and ``wait_for_team``, the defaults): the leader
 holds its initial reference until every follower named in ``robots`` reports on
 ``/diagnostics`` that it controls (state ``running`` or ``saturating``: it has poses
@@ -219,16 +223,17 @@ class VirtualLeader(FormationNode):
         now = self._now()
         if self.team is not None:
             self._check_team(now)
-        ref = self.leader.reference(to_s(self.clock.time(now)))
+        leader_ns = self.clock.time(now)
+        ref = self.leader.reference(to_s(leader_ns))
         if not self.clock.running:
             ref = held(ref)
-        self.pub.publish(reference_to_msg(ref, now, self.world_frame))
+        self.pub.publish(reference_to_msg(ref, now, self.world_frame, leader_ns))
 
     def _on_clock(self, msg):
         self.get_clock().set_ros_time_override(Time.from_msg(msg.clock))
         for stamp in self.clock.tick(time_to_ns(msg.clock)):   # t_k (first tick), t_{k+1}
             self.pub.publish(reference_to_msg(self.leader.reference(to_s(stamp)), stamp,
-                                              self.world_frame))
+                                              self.world_frame, stamp))
 
     def _service(self, response, ok, message):
         response.success, response.message = ok, message

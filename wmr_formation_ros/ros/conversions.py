@@ -56,8 +56,14 @@ def _finite(values, what):
     return values
 
 
-def reference_to_msg(ref, stamp_ns, frame_id):
-    """Leader :class:`Reference` to a one-point ``MultiDOFJointTrajectory``."""
+def reference_to_msg(ref, stamp_ns, frame_id, leader_ns=None):
+    """
+    Leader :class:`Reference` to a one-point ``MultiDOFJointTrajectory``.
+
+    ``leader_ns``: the leader's own time of the reference (time since its start,
+    excluding pauses), carried in the point's ``time_from_start`` (0 when None); the
+    followers' scheduled formation changes run on it (``formation.changes.time``).
+    """
     msg = MultiDOFJointTrajectory()
     msg.header.stamp = ns_to_time(stamp_ns)
     msg.header.frame_id = frame_id
@@ -72,9 +78,18 @@ def reference_to_msg(ref, stamp_ns, frame_id):
         twist.linear.x, twist.linear.y = float(values[0]), float(values[1])
         twist.angular.z = float(values[2])
         setattr(point, target, [twist])
-    point.time_from_start = Duration(sec=0, nanosec=0)
+    leader_ns = 0 if leader_ns is None else max(int(leader_ns), 0)
+    point.time_from_start = Duration(sec=leader_ns // NS_PER_S, nanosec=leader_ns % NS_PER_S)
     msg.points = [point]
     return msg
+
+
+def reference_leader_ns(msg):
+    """Return the leader time (ns) of a reference (its point's ``time_from_start``), or None."""
+    if len(msg.points) != 1:
+        return None
+    d = msg.points[0].time_from_start
+    return int(d.sec) * NS_PER_S + int(d.nanosec)
 
 
 def msg_to_reference(msg, quaternion_tolerance=QUATERNION_TOLERANCE):

@@ -14,6 +14,7 @@ from rclpy.parameter import Parameter
 from .conversions import POSE_TYPES
 from .parameters import BIG, shipped_specs, Spec
 from ..core.leader import LEADERS
+from ..core.safety import DEFAULTS as SAFETY_DEFAULTS
 from ..supervision import command_guard as cg
 from ..supervision import validation as check
 from ..supervision.command_guard import WHEEL_JOINTS
@@ -97,6 +98,54 @@ def follower_specs():
                             read_only=True),
     })
     specs['voltage_limit'] = replace(specs['voltage_limit'], bounds=_upto('voltage_limit'))
+    specs.update(safety_specs())
+    return specs
+
+
+_SAFETY_TEXTS = {   # core.safety validates the values (the error names the parameter)
+    'safety.enabled': 'run the safety filter between robots and against the arena walls '
+                      '(issue #22; off in the paper variant)',
+    'safety.min_distance': 'm, D: least centre-to-centre distance to every neighbour',
+    'safety.lookahead': 'm, l: the protected point lies this far ahead of the axle centre',
+    'safety.rate': '1/s, lambda of the barrier (h_dd + 2 lambda h_d + lambda^2 h >= 0)',
+    'safety.share': '(0, 1]: the part of each pair constraint this robot takes (0.5: every '
+                    'robot filters; 1: the neighbours may not)',
+    'safety.wall_distance': 'm, least distance of the axle centre from a wall of safety.arena',
+    'safety.arena': 'm, [x_min, x_max, y_min, y_max] of the walls; empty = none',
+    'safety.tracker_alpha': 'alpha gain of the tracker of each neighbour (0, 1]',
+    'safety.tracker_beta': 'beta gain of the tracker of each neighbour (0, 2]',
+    'safety.range': 'm: neighbours farther than this are ignored; an unknown (stale or '
+                    'rejected) neighbour within it makes the follower fail safe',
+}
+_SAFETY_BOUNDS = {'safety.min_distance': (0.0, 100.0), 'safety.lookahead': (0.0, 10.0),
+                  'safety.rate': (0.0, 100.0), 'safety.share': (0.0, 1.0),
+                  'safety.wall_distance': (0.0, 100.0), 'safety.tracker_alpha': (0.0, 1.0),
+                  'safety.tracker_beta': (0.0, 2.0), 'safety.range': (0.0, 1.0e6)}
+
+
+def safety_specs():
+    """
+    Return the follower's ``safety.*`` and ``formation.changes.*`` parameters (issue #22).
+
+    All read-only: the neighbour subscriptions and the filter are set up at start.
+    """
+    specs = {}
+    for name, default in SAFETY_DEFAULTS.items():
+        ptype = B if isinstance(default, bool) else (DA if isinstance(default, list) else D)
+        specs[name] = Spec(_SAFETY_TEXTS[name], ptype=ptype, default=default, read_only=True,
+                           bounds=_SAFETY_BOUNDS.get(name))
+    specs['safety.neighbours'] = Spec(
+        "the robots (namespaces) whose contract poses this follower's filter hears (its own "
+        'name is skipped: one list serves a team); empty = no neighbours (walls only)',
+        ptype=T.STRING_ARRAY, default=[],
+        read_only=True)
+    for key, text in (('time', 's of leader time at which change k starts (ascending)'),
+                      ('rho', 'm, formation distance rho of change k'),
+                      ('theta', 'rad, formation angle theta of change k')):
+        specs[f'formation.changes.{key}'] = Spec(
+            f'{text}; same length as the other formation.changes.* (empty = no scheduled '
+            'change; each follows formation.transition_time)', ptype=DA, default=[],
+            read_only=True)
     return specs
 
 

@@ -117,6 +117,8 @@ class Decision:
     rates: np.ndarray = None         # (4,) rho_dot, theta_dot, rho_ddot, theta_ddot
     reason: str = None               # why zero voltages
     authority: float = 1.0           # fraction of voltage_limit allowed (arming ramp)
+    neighbours: np.ndarray = None    # (M, 4) tracked neighbours for the safety filter
+    changes: tuple = ()              # scheduled formation changes started at this pose
 
 
 IGNORE = Decision(Action.IGNORE)
@@ -191,11 +193,22 @@ class FollowerSupervisor:
     armed : bool
         Armed at start (``arm_on_start``: full authority at once, simulation); else
         disarmed until :meth:`arm`.
+    neighbours : wmr_formation_ros.supervision.neighbours.Neighbours, optional
+        The safety filter's neighbours (issue #22): control waits until each was
+        heard, a near one that is unknown fails safe, lockstep waits for their poses.
+    changes : wmr_formation_ros.core.formation_schedule.ScheduledChanges, optional
+        Formation changes at given leader times (``formation.changes.*``).
 
     """
 
-    def __init__(self, limits, rho, theta, world_frame, lockstep, now_ns, armed=True):
+    def __init__(self, limits, rho, theta, world_frame, lockstep, now_ns, armed=True,
+                 neighbours=None, changes=None):
         self.limits = limits
+        self.neighbours = neighbours if neighbours is not None and len(neighbours) else None
+        self.changes = changes if changes is not None and len(changes) else None
+        self.initial_formation = (float(rho), float(theta))
+        self.leader_offset_ns = None  # pose stamp minus leader time of the newest reference
+        self.pending_resent = False   # lockstep: the waiting pose was sent again
         self.world_frame = world_frame
         self.lockstep = bool(lockstep)
         self.schedule = FormationSchedule(rho, theta)
@@ -270,11 +283,13 @@ class FollowerSupervisor:
         return Decision(Action.ZERO, stamp_ns, reason=reason)
 
     # -- inputs --------------------------------------------------------------
-    def on_reference(self, stamp_ns, frame, ref, now_ns, steady_ns, error=None):
+    def on_reference(self, stamp_ns, frame, ref, now_ns, steady_ns, error=None, leader_ns=None):
         """
         Take a leader reference (``error``: it could not be converted).
 
-        Returns the decision on a lockstep pose that waited for it (else IGNORE).
+        ``leader_ns`` is the leader's own time of the reference (its ``time_from_start``;
+        the scheduled formation changes run on it).  Returns the decision on a lockstep
+        pose that waited for it (else IGNORE).
         """
         if error is None:
             error = check.frame_error(frame, self.world_frame, 'reference') \
@@ -294,6 +309,8 @@ class FollowerSupervisor:
             self.logs.append(('info', 'valid leader reference again'))
         self.reference_error = None
         self.last_ref_rx = now_ns
+        if leader_ns is not None:
+            self.leader_offset_ns = int(stamp_ns) - int(leader_ns)
         if self.lockstep:
             return self._flush_pending(now_ns, steady_ns)
         return IGNORE
@@ -319,6 +336,9 @@ class FollowerSupervisor:
         if reason is not None:
             return self._zero(stamp_ns, reason, now_ns, steady_ns)
         if self.lockstep:
+            # the simulator sends a pose again when its answer is late (0.2 s): then a
+            # neighbour's pose of this step that was lost is not waited for any longer
+            self.pending_resent = self.pending is not None and self.pending[0] == stamp_ns
             self.pending = (stamp_ns, pose)
             return self._flush_pending(now_ns, steady_ns)
         timeout = self.limits.reference_timeout_ns
@@ -336,10 +356,16 @@ class FollowerSupervisor:
         if self.reference_error is not None:
             self.pending = None
             return self._zero(stamp, self.reference_error, now_ns, steady_ns)
-        if self.references.covers(stamp):
+        neighbours = self.neighbours is None or self.pending_resent \
+            or self.neighbours.ready(stamp)
+        if self.references.covers(stamp) and neighbours:
             self.pending = None
             return self._gate(stamp, pose, now_ns, steady_ns)
         return IGNORE
+
+    def neighbour_arrived(self, now_ns, steady_ns):
+        """Take note of a neighbour's pose: return the decision on a lockstep pose waiting."""
+        return self._flush_pending(now_ns, steady_ns) if self.lockstep else IGNORE
 
     def _take_reference(self, stamp_ns, ref, now_ns):
         """
@@ -370,6 +396,10 @@ class FollowerSupervisor:
                 jump = f'leader reference jumped {moved:.3f} m'
         if jump is not None:
             self.references = ReferenceBuffer()
+            if restarted and self.changes is not None and self.changes.next:
+                # a new leader time line: the scheduled changes start over
+                self.changes.reset()
+                self.schedule.jump(*self.initial_formation)
             if self.started and restarted and self.arming.armed:
                 # a restarted (or reset) leader: nobody asked the team to drive again
                 self.disarm(f'leader restarted ({jump})')
@@ -382,10 +412,21 @@ class FollowerSupervisor:
         """Act on good inputs: control when armed and healthy, else hold at zero."""
         if self.publisher_error is not None:
             return self._zero(stamp_ns, self.publisher_error, now_ns, steady_ns)
+        points = None
+        if self.neighbours is not None:
+            gate = self.neighbours.check(stamp_ns, pose)
+            if gate.failsafe is not None:
+                return self._zero(stamp_ns, gate.failsafe, now_ns, steady_ns)
+            if gate.waiting is not None:   # not ready: no control, no arming
+                self.ready = False
+                self.last_zero_or_control = now_ns
+                self._set_mode(Mode.WAITING, f'waiting: {gate.waiting}')
+                return Decision(Action.ZERO, stamp_ns, reason=gate.waiting)
+            points = gate.points
         self.ready = True
         self._check_resume_window(now_ns)
         if self.faulted is None and self.arming.armed:
-            return self._control(stamp_ns, pose, now_ns)
+            return self._control(stamp_ns, pose, now_ns, points)
         # disarmed or faulted: zero voltages, the time line advances, the observer
         # restarts when control begins again
         if self.failsafe is not None and self.faulted is None:
@@ -402,9 +443,10 @@ class FollowerSupervisor:
         return Decision(Action.ZERO, stamp_ns, reason='disarmed' if self.faulted is None
                         else self.faulted)
 
-    def _control(self, stamp_ns, pose, now_ns):
+    def _control(self, stamp_ns, pose, now_ns, neighbours=None):
         """Control the pose at ``stamp_ns``: reference, formation, time step, restart."""
         ref = self.references.at(stamp_ns)
+        started_changes = self._start_due_changes(stamp_ns)
         q, rates = self.schedule.sample(to_s(stamp_ns))
         prev = self.prev_stamp
         gap = prev is not None and stamp_ns - prev > self.limits.pose_timeout_ns
@@ -435,7 +477,38 @@ class FollowerSupervisor:
         self.failsafe = self.failsafe_since = None
         self.needs_restart = False
         return Decision(Action.CONTROL, stamp_ns, pose, ref, dt, restart, float(q[0]),
-                        float(q[1]), rates, authority=self.arming.authority(stamp_ns))
+                        float(q[1]), rates, authority=self.arming.authority(stamp_ns),
+                        neighbours=neighbours, changes=started_changes)
+
+    def leader_time_ns(self, stamp_ns):
+        """Return the leader's time at the pose stamp ``stamp_ns`` (None before a reference)."""
+        if self.leader_offset_ns is None:
+            return None
+        return int(stamp_ns) - self.leader_offset_ns
+
+    def _start_due_changes(self, stamp_ns):
+        """
+        Start the scheduled formation changes whose leader time has come (before sampling).
+
+        Each starts at its own time (converted from leader time to the pose stamps'
+        time line), planned as a runtime change; one whose path is unusable is refused
+        with an error (the formation stays).  Returns the started change numbers.
+        """
+        leader = self.leader_time_ns(stamp_ns)
+        if self.changes is None or leader is None:
+            return ()
+        shifted = _ShiftedSchedule(self.schedule, to_s(int(stamp_ns) - leader))
+        try:
+            started = tuple(self.changes.apply_due(shifted, to_s(leader)))
+        except ValueError as exc:
+            self.logs.append(('error', f'scheduled formation change refused: {exc}'))
+            return ()
+        for k in started:
+            self.logs.append(('info', f'formation change {k} (formation.changes, at leader time '
+                              f'{self.changes.times[k]:g} s) -> rho={self.changes.rho[k]:g} '
+                              f'theta={self.changes.theta[k]:g} over '
+                              f'{self.changes.duration:g} s'))
+        return started
 
     def controlled(self, u_commanded, limit):
         """Report a controlled step's commanded voltages (V); at ``limit``: saturating."""
@@ -613,3 +686,18 @@ class FollowerSupervisor:
             self.schedule.jump(plan.rho, plan.theta)
         else:
             self.schedule.apply(plan.coeffs, plan.rho, plan.theta, plan.t0, plan.duration)
+
+
+class _ShiftedSchedule:
+    """A :class:`FormationSchedule` seen on the leader's time line (``t + shift`` = stamp s)."""
+
+    def __init__(self, schedule, shift):
+        self.schedule, self.shift = schedule, float(shift)
+
+    def plan(self, rho, theta, t, duration):
+        """:meth:`FormationSchedule.plan` at leader time ``t``."""
+        return self.schedule.plan(rho, theta, t + self.shift, duration)
+
+    def apply(self, coeffs, rho, theta, t, duration):
+        """:meth:`FormationSchedule.apply` at leader time ``t``."""
+        self.schedule.apply(coeffs, rho, theta, t + self.shift, duration)
