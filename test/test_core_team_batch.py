@@ -109,3 +109,48 @@ def test_recovery_time_counts_from_the_end_of_each_change():
         assert met['max_recovery_s'][i] == pytest.approx(max(back - end, start) * 0.02)
     assert met['max_recovery_s'][1] == pytest.approx(
         steps[e[:, 1] < kernel.RECOVERY_ERROR][0] * 0.02)
+
+
+def test_study_draws_swaps_and_separated_starts_reproducibly():
+    """robustness: slot swaps at random times, starts apart, the same from (seed, run) again."""
+    from wmr_formation_ros.tools import robustness
+    spec = robustness.load_distribution('robustness_safety')
+    sc = robustness._scenario(spec)
+    a, b = (robustness.sample_run(spec, sc, 7) for _ in range(2))
+    assert a == b and len(a['swaps']) == 2
+    start = sc.initial_poses() + np.array(a['pose_offsets'])
+    d = np.linalg.norm(start[:, None, :2] - start[None, :, :2], axis=2)
+    assert d[~np.eye(len(d), dtype=bool)].min() >= spec['initial_pose']['separation']
+    t0, t1 = spec['formation_swaps']['window']
+    assert all(t0 <= t <= t1 and i != j for t, i, j in a['swaps'])
+    views = [dict(sc.follower_params(r)) for r in sc.robots]
+    slots = [(v['formation.rho'], v['formation.theta']) for v in views]
+    robustness._swap_changes(views, [(20.0, 0, 2), (30.0, 2, 1)], 3.0)
+    assert views[0]['formation.changes.time'] == [20.0]
+    assert (views[0]['formation.changes.rho'][0], views[0]['formation.changes.theta'][0]) \
+        == slots[2]
+    assert views[2]['formation.changes.time'] == [20.0, 30.0]
+    assert (views[2]['formation.changes.rho'][1], views[2]['formation.changes.theta'][1]) \
+        == slots[1]
+    assert 'formation.changes.time' not in views[3]
+    # an old distribution (no swaps, no separation) keeps its draws
+    old = robustness.load_distribution('robustness')
+    assert set(robustness.sample_run(old, robustness._scenario(old), 3)) == {
+        'factors', 'pose_offsets', 'noise_scale', 'delay_steps', 'drop_probability',
+        'sensor_seed'}
+
+
+def test_study_rows_report_collisions_and_recovery():
+    """Two runs of the study with and without the filter: per-run team metrics are there."""
+    from wmr_formation_ros.tools import robustness
+    spec = robustness.load_distribution('robustness_safety')
+    spec['duration'] = 4.0
+    for enabled in (True, False):
+        spec['safety'] = dict(spec['safety'], enabled=enabled)
+        rows = robustness.run_chunk(spec, [0, 1])
+        for row in rows:
+            assert row['collided'] == (row['min_pair_distance'] < 0.4)
+            assert row['recovered'] == (row['max_recovery_s'] <= spec['recovery_time'])
+            assert (row['safety_filtered_share'] > 0.0) == enabled or not enabled
+        summary = robustness.summarize(rows)
+        assert summary['collided'] == sum(r['collided'] for r in rows)

@@ -11,7 +11,9 @@ spreads of :data:`.core.perturb.PLANT_FACTORS`: factor uniform in ``1 +- spread`
 ``delay_steps`` (a list to choose from, control periods).  Formation changes and the
 safety filter (issue #22): ``initial_pose: {arena: true, margin, separation}`` draws
 every start pose uniformly in the scenario's arena (``arena.x``/``arena.y``, ``margin``
-m inside its walls, robots at least ``separation`` m apart, headings uniform);
+m inside its walls, robots at least ``separation`` m apart, headings within
+``heading`` rad of the scenario's own); without ``arena``, ``separation`` redraws the
+offsets until the robots start that far apart;
 ``formation_swaps: {count, window: [t0, t1], transition_time}`` swaps the slots of
 ``count`` random pairs of followers at random times in the window (the followers'
 ``formation.changes.*``); ``safety`` sets ``safety.*`` of every follower (e.g.
@@ -132,6 +134,17 @@ def sample_run(spec, scenario, index):
     offsets = np.zeros((n, 3))
     offsets[:, :2] = rng.uniform(-pos, pos, size=(n, 2)) if pos > 0 else 0.0
     offsets[:, 2] = rng.uniform(-head, head, size=n) if head > 0 else 0.0
+    sep = float(spec['initial_pose']['separation'])
+    if sep > 0.0 and pos > 0.0 and not spec['initial_pose']['arena']:
+        base = scenario.initial_poses()[:, :2]
+        for _ in range(10000):   # redrawn until the robots start sep apart
+            d = np.linalg.norm((base + offsets[:, :2])[:, None]
+                               - (base + offsets[:, :2])[None], axis=2)
+            if n < 2 or d[~np.eye(n, dtype=bool)].min() >= sep:
+                break
+            offsets[:, :2] = rng.uniform(-pos, pos, size=(n, 2))
+        else:
+            raise ValueError(f'initial_pose: no start offsets keep the robots {sep:g} m apart')
     ns = spec['noise_scale']
     dp = spec['drop_probability']
     out = {'factors': factors, 'pose_offsets': offsets.tolist(),
@@ -154,7 +167,11 @@ def sample_run(spec, scenario, index):
 
 
 def _arena_poses(rng, spec, scenario, tries=10000):
-    """Start poses (N, 3) uniform in the scenario's arena, ``separation`` m apart."""
+    """
+    Start poses (N, 3) uniform in the scenario's arena, ``separation`` m apart.
+
+    Headings: the scenario's own start headings +- ``heading`` rad (uniform).
+    """
     shared = scenario.merged.get(WILDCARD, {})
     if 'arena.x' not in shared or 'arena.y' not in shared:
         raise ValueError('initial_pose.arena needs arena.x and arena.y in /** (a lab file)')
@@ -166,7 +183,9 @@ def _arena_poses(rng, spec, scenario, tries=10000):
                               rng.uniform(y0 + margin, y1 - margin, n)])
         d = np.linalg.norm(xy[:, None] - xy[None], axis=2)
         if n < 2 or d[~np.eye(n, dtype=bool)].min() >= sep:
-            return np.column_stack([xy, rng.uniform(-np.pi, np.pi, n)])
+            head = min(float(spec['heading']), np.pi)
+            return np.column_stack([xy, scenario.initial_poses()[:, 2]
+                                    + rng.uniform(-head, head, n)])
     raise ValueError(f'initial_pose: {n} robots {sep:g} m apart do not fit in the arena')
 
 
@@ -295,8 +314,10 @@ def summarize(rows, percentiles=(5, 50, 95, 99)):
     if rows and 'collided' in rows[0]:
         out.update(collided=int(sum(r['collided'] for r in rows)),
                    not_recovered=int(sum(not r['recovered'] for r in rows)),
-                   min_pair_distance=float(min(r['min_pair_distance'] for r in rows)),
-                   max_abs_u_applied=float(max(r['max_abs_u_applied'] for r in rows)))
+                   never_recovered=int(sum(not math.isfinite(r['max_recovery_s'])
+                                           for r in rows)),
+                   closest_pair_m=float(min(r['min_pair_distance'] for r in rows)),
+                   largest_u_applied=float(max(r['max_abs_u_applied'] for r in rows)))
     for key in RUN_METRICS + tuple(k for k in TEAM_METRICS if rows and k in rows[0]):
         values = np.array([r[key] for r in rows if math.isfinite(r[key])])
         out[key] = ({f'p{p}': float(np.percentile(values, p)) for p in percentiles}
@@ -394,8 +415,9 @@ def cmd_robustness(args):
     p95 = summary['rms_e_last']['p95'] if summary['rms_e_last'] else float('nan')
     if 'collided' in summary:
         print(f"{summary['collided']} runs below safety.min_distance (closest "
-              f"{summary['min_pair_distance']:.3f} m), {summary['not_recovered']} not back "
-              f"within 2 cm in {spec['recovery_time']:g} s after the start or a change")
+              f"{summary['closest_pair_m']:.3f} m), {summary['not_recovered']} not back "
+              f"within 2 cm in {spec['recovery_time']:g} s after the start or a change "
+              f"({summary['never_recovered']} never)")
     print(f"{summary['runs']} runs, {summary['diverged']} diverged; rms ||e|| last "
           f"{spec['windows']['last_window']:g} s: p95 {p95:.4f} m; "
           f"{summary['runs_per_minute']:.1f} runs/min; results in {args.output}")
