@@ -171,14 +171,17 @@ def test_lockstep_waits_for_every_neighbour_pose_of_the_step():
     assert d.action is Action.IGNORE
     _ok, d = t.neighbour('follower_3', FAR, stamp)     # the last one: the pose goes on
     assert d.action is Action.CONTROL and d.stamp_ns == stamp
-    # next step: follower_3's pose of the step is lost; the simulator's re-send of our
-    # pose ends the wait (its older pose is used)
+    # next step: follower_3's pose of the step is lost; a re-send of our pose does not end
+    # the wait (the simulator re-sends every robot's pose: follower_3's arrives then)
     stamp += PERIOD
     t.ref(stamp)
     t.neighbour('follower_2', NEAR, stamp)
     assert t.pose(stamp).action is Action.IGNORE
-    d = t.pose(stamp)
+    assert t.pose(stamp).action is Action.IGNORE
+    t.neighbour('follower_2', NEAR, stamp)   # its repeat: dropped
+    _ok, d = t.neighbour('follower_3', FAR, stamp)
     assert d.action is Action.CONTROL and np.all(np.isfinite(d.neighbours))
+    assert t.nb.counts['repeated'] == 1
     # a rejected neighbour pose of the step also ends the wait (then it is judged)
     stamp += PERIOD
     t.ref(stamp)
@@ -216,3 +219,12 @@ def test_without_neighbours_the_supervisor_is_unchanged():
     sup.on_reference(T0 + PERIOD, 'world', reference(T0 + PERIOD), T0 + PERIOD, T0 + PERIOD)
     d = sup.on_pose(T0 + PERIOD, 'world', OWN, T0 + PERIOD, T0 + PERIOD)
     assert d.action is Action.CONTROL and d.neighbours is None and d.changes == ()
+
+
+def test_a_team_stop_release_while_armed_sends_no_zero_voltages():
+    # a guard that starts released publishes false on /team/estop: in lockstep a zero sent
+    # then would be taken as the step's answer of a follower armed at start
+    sup = FollowerSupervisor(LIMITS, 1.0, 0.5, 'world', True, T0)
+    assert sup.armed and not sup.team_stop(False) and sup.armed
+    assert sup.team_stop(True) and not sup.armed
+    assert not sup.team_stop(True)   # already stopped: nothing new to send

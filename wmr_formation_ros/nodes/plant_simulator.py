@@ -276,7 +276,10 @@ class PlantSimulator(FormationNode):
         if tick.give_up:
             self._give_up(tick.give_up)
             return
-        for i in tick.resend:   # the same measurement again (a lost best-effort pose)
+        # the same measurements again (a lost best-effort pose): every robot's, since a
+        # filtering follower also waits for its neighbours' poses of the step (issue #22;
+        # a follower that answered ignores the repeat)
+        for i in (range(len(self.pose_pubs)) if tick.resend else ()):
             self.pose_pubs[i].publish(pose_to_msg(self.measured[i], self.stepper.stamp_ns,
                                                   self.frame))
         if tick.timed_out:

@@ -24,7 +24,8 @@ for the follower's own pose, docs/running_nodes.md, "Neighbours"):
   armed until every neighbour was heard once;
 * lockstep (:meth:`Neighbours.ready`): a pose waits until every neighbour's pose of at
   least its stamp arrived (rejected ones count), so every step sees the same
-  neighbours whatever the order of the deliveries.
+  neighbours whatever the order of the deliveries (the simulator re-sends every
+  robot's pose while an answer is late, so a lost one arrives).
 
 Stamps are integer nanoseconds; the trackers run on seconds.
 """

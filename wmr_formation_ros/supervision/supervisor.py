@@ -208,7 +208,6 @@ class FollowerSupervisor:
         self.changes = changes if changes is not None and len(changes) else None
         self.initial_formation = (float(rho), float(theta))
         self.leader_offset_ns = None  # pose stamp minus leader time of the newest reference
-        self.pending_resent = False   # lockstep: the waiting pose was sent again
         self.world_frame = world_frame
         self.lockstep = bool(lockstep)
         self.schedule = FormationSchedule(rho, theta)
@@ -336,9 +335,6 @@ class FollowerSupervisor:
         if reason is not None:
             return self._zero(stamp_ns, reason, now_ns, steady_ns)
         if self.lockstep:
-            # the simulator sends a pose again when its answer is late (0.2 s): then a
-            # neighbour's pose of this step that was lost is not waited for any longer
-            self.pending_resent = self.pending is not None and self.pending[0] == stamp_ns
             self.pending = (stamp_ns, pose)
             return self._flush_pending(now_ns, steady_ns)
         timeout = self.limits.reference_timeout_ns
@@ -356,8 +352,9 @@ class FollowerSupervisor:
         if self.reference_error is not None:
             self.pending = None
             return self._zero(stamp, self.reference_error, now_ns, steady_ns)
-        neighbours = self.neighbours is None or self.pending_resent \
-            or self.neighbours.ready(stamp)
+        # every neighbour's pose of the step too (the simulator re-sends every robot's pose
+        # while an answer is late: a lost one arrives then, and every step is deterministic)
+        neighbours = self.neighbours is None or self.neighbours.ready(stamp)
         if self.references.covers(stamp) and neighbours:
             self.pending = None
             return self._gate(stamp, pose, now_ns, steady_ns)
@@ -564,8 +561,10 @@ class FollowerSupervisor:
         """
         Take the team stop latch (``/team/estop``): true disarms; false releases it.
 
-        Returns whether the follower was armed (zero voltages are due at once).  A
-        release arms nobody: each follower waits for :meth:`arm`.
+        Returns whether a stop disarmed an armed follower (zero voltages are due at
+        once; a release, also one that arrives while armed, sends nothing: in lockstep a
+        spurious zero would be taken as a step's answer).  A release arms nobody: each
+        follower waits for :meth:`arm`.
         """
         stopped = bool(stopped)
         was_armed = self.armed
@@ -576,7 +575,7 @@ class FollowerSupervisor:
         self.team_stopped = stopped
         if stopped:
             self.disarm('team stop (/team/estop)')
-        return was_armed
+        return stopped and was_armed
 
     def fault(self, reason):
         """Latch a fault: zero voltages, mode ``fault`` (ERROR), disarmed."""
