@@ -15,27 +15,19 @@ import sys
 import time
 
 from conftest import make_ros_env, release_domain
-from diagnostic_msgs.msg import DiagnosticArray
+from follower_driver import FollowerDriver
 import numpy as np
 import pytest
-from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
-from rcl_interfaces.srv import SetParameters
-from ros_test_utils import connect_follower, params_files, ProbeNode, ROOT, stop_nodes
-from std_msgs.msg import Float64MultiArray
-from std_srvs.srv import Trigger
+from ros_test_utils import params_files, ProbeNode, ROOT, stop_nodes
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from wmr_formation_ros.core.leader import Reference
-from wmr_formation_ros.core.timing import to_s
-from wmr_formation_ros.interface.diagnostics import ERROR, INDEX, status_name
+from wmr_formation_ros.interface.diagnostics import ERROR, INDEX
 from wmr_formation_ros.ros import qos
-from wmr_formation_ros.ros.conversions import pose_to_msg, reference_to_msg
 
 # the real-time tier (issue #20): wall-clock DDS timing, `make test-realtime`
 pytestmark = pytest.mark.realtime
 
 ROBOT = 'follower_1'
-NODE = f'/{ROBOT}/follower_controller'
 LIMIT = 24.0
 RAMP = 1.0   # s
 
@@ -53,64 +45,9 @@ def start(tmp, env, extra=(), script=None, fault_env=None):
     return proc
 
 
-class Driver:
-    """Test side: reference + pose publisher, voltage / state / diagnostics collector."""
-
-    def __init__(self, probe):
-        self.probe, node = probe, probe.node
-        self.voltages, self.states, self.diagnostics = [], [], []
-        node.create_subscription(Float64MultiArray, f'/{ROBOT}/wheel_voltages',
-                                 lambda m: self.voltages.append(np.array(m.data)),
-                                 qos.VOLTAGES)
-        node.create_subscription(Float64MultiArray, f'/{ROBOT}/controller_state',
-                                 lambda m: self.states.append(np.array(m.data)), qos.VOLTAGES)
-        node.create_subscription(
-            DiagnosticArray, '/diagnostics', lambda m: self.diagnostics.extend(
-                s for s in m.status if s.name == status_name(ROBOT)), 10)
-        self.ref_pub, self.pose_pub = connect_follower(probe, ROBOT, 'controller_state')
-        self.k = 0
-        self.arm_client = node.create_client(Trigger, f'{NODE}/arm')
-        self.disarm_client = node.create_client(Trigger, f'{NODE}/disarm')
-        self.setter = node.create_client(SetParameters, f'{NODE}/set_parameters')
-
-    def steps(self, n, ref_pub=None):
-        """Send ``n`` reference + pose pairs at about 50 Hz (the leader stands still)."""
-        for _ in range(n):
-            stamp = time.time_ns()
-            ref_stamp = stamp - 2_000_000
-            ref = Reference(to_s(ref_stamp), np.array([0.2, 0.1, 0.05]), np.zeros(3),
-                            np.zeros(3))
-            (ref_pub or self.ref_pub).publish(reference_to_msg(ref, ref_stamp, 'world'))
-            self.probe.spin_for(0.005)
-            pose = np.array([-1.0 + 0.002 * self.k, 1.0, 0.01 * self.k])
-            self.pose_pub.publish(pose_to_msg(pose, stamp, 'world'))
-            self.k += 1
-            self.probe.spin_for(0.015)
-        self.probe.spin_for(0.1)
-
-    def state(self):
-        """Newest diagnostics ``{key: value}`` with ``level``/``message``."""
-        self.probe.spin_until(lambda: self.diagnostics, 10, 'diagnostics')
-        s = self.diagnostics[-1]
-        return dict({kv.key: kv.value for kv in s.values}, level=s.level[0], message=s.message)
-
-    def trigger(self, client):
-        return self.probe.call(client, Trigger.Request(), timeout=20, resend=1.0)
-
-    def arm(self, timeout=20.0):
-        """Send steps and call ``~/arm`` until it succeeds (the reference may match late)."""
-        deadline = time.monotonic() + timeout
-        while True:
-            self.steps(5)
-            answer = self.trigger(self.arm_client)
-            if answer.success:
-                return answer
-            assert time.monotonic() < deadline, answer.message
-
-    def set_parameter(self, name, value):
-        v = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=float(value))
-        return self.probe.call(self.setter, SetParameters.Request(
-            parameters=[ParameterMsg(name=name, value=v)]), timeout=20).results[0]
+def driver(probe):
+    """Return the test side of the follower (it creeps along x while poses flow)."""
+    return FollowerDriver(probe, ROBOT, drift=(0.002, 0.0, 0.01))
 
 
 @pytest.fixture(scope='module')
@@ -120,7 +57,7 @@ def disarmed(tmp_path_factory):
     proc = start(tmp, env)
     try:
         with ProbeNode(env) as probe:
-            yield proc, Driver(probe)
+            yield proc, driver(probe)
     finally:
         stop_nodes([proc])
         release_domain(env['ROS_DOMAIN_ID'])
@@ -134,7 +71,7 @@ def test_disarmed_until_arm_then_the_voltage_ramps_up(disarmed):
     assert not refused.success and 'not ready' in refused.message
     d.steps(70)   # 1.4 s: at least one periodic diagnostics message while poses flow
     assert len(d.voltages) >= 30 and not np.any(d.voltages)   # zeros while disarmed
-    state = d.state()
+    state = d.status()
     assert state['state'] == 'disarmed' and state['armed'] == 'false'
     assert state['ready'] == 'true' and state['level'] == 0
     answer = d.trigger(d.arm_client)
@@ -200,7 +137,7 @@ def test_a_short_failsafe_resumes_with_the_ramp_a_long_one_disarms(disarmed):
     assert len(d.voltages) > count and not np.any(d.voltages[count:])
     d.probe.spin_until(lambda: 'resume_window' in d.diagnostics[-1].message, 10,
                        'disarmed after the long fail-safe')
-    assert d.state()['armed'] == 'false'
+    assert d.status()['armed'] == 'false'
 
 
 @pytest.mark.ros
@@ -251,7 +188,7 @@ def test_an_injected_fault_sends_zero_reports_error_and_is_latched(tmp_path, mod
     env, proc = _faulty(tmp_path, mode)
     try:
         with ProbeNode(env) as probe:
-            d = Driver(probe)
+            d = driver(probe)
             d.arm()
             d.steps(90)   # the 20th controlled step fails (margin: late-matched poses)
             u = np.array(d.voltages)
@@ -259,8 +196,8 @@ def test_an_injected_fault_sends_zero_reports_error_and_is_latched(tmp_path, mod
             assert len(moving) >= 10
             after = u[moving[-1] + 1:]
             assert len(after) >= 20 and not np.any(after)   # zeros from the fault on
-            probe.spin_until(lambda: d.state()['state'] == 'fault', 10, 'the fault state')
-            state = d.state()
+            probe.spin_until(lambda: d.status()['state'] == 'fault', 10, 'the fault state')
+            state = d.status()
             assert state['level'] == ERROR and state['armed'] == 'false'
             assert ('injected fault' if mode == 'raise' else 'non-finite command') \
                 in state['message']
@@ -280,7 +217,7 @@ def test_an_exception_escaping_every_guard_exits_after_zero_volts(tmp_path):
     env, proc = _faulty(tmp_path, 'escape')
     try:
         with ProbeNode(env) as probe:
-            d = Driver(probe)
+            d = driver(probe)
             d.arm()
             deadline = time.monotonic() + 30
             while proc.poll() is None and time.monotonic() < deadline:

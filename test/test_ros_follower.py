@@ -4,20 +4,17 @@ import signal
 import subprocess
 import sys
 
+from follower_driver import FollowerDriver
 import numpy as np
 import pytest
-from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
-from rcl_interfaces.srv import GetParameters, SetParameters
-from ros_test_utils import (connect_follower, output_of, params_files, ProbeNode, ROOT,
-                            start_node, stop_nodes)
-from std_msgs.msg import Float64MultiArray
+from rcl_interfaces.srv import GetParameters
+from ros_test_utils import output_of, params_files, ProbeNode, ROOT, start_node, stop_nodes
 
 from wmr_formation_ros.core.controllers import build_controller
 from wmr_formation_ros.core.geometry import quaternion_roundtrip_yaw
 from wmr_formation_ros.core.leader import build_leader, Reference
 from wmr_formation_ros.core.simulation import Scenario
 from wmr_formation_ros.core.timing import step_seconds, to_s
-from wmr_formation_ros.ros import qos
 from wmr_formation_ros.ros.conversions import pose_to_msg, reference_to_msg
 from wmr_formation_ros.supervision.controller_state import transfer_state
 
@@ -32,26 +29,29 @@ REF_LEAD_NS = 5_000_000   # references are 5 ms older than poses: the node extra
 NO_WATCHDOG = ['-p', 'pose_timeout:=2.0', '-p', 'reference_timeout:=2.0']
 
 
-class Harness:
-    """Drives one follower: publishes references and poses, collects its voltages."""
+class Harness(FollowerDriver):
+    """
+    Drives one follower step by step (stamps from ``T0_NS``) and computes its answer.
+
+    The leader is Scenario 1's (moving, 5 ms older than each pose: the node
+    extrapolates); the expected voltages come from the core controller.
+    """
+
+    tries = 5
 
     def __init__(self, probe):
-        self.probe = probe
-        self.received = []
-        probe.node.create_subscription(
-            Float64MultiArray, f'/{ROBOT}/wheel_voltages',
-            lambda m: self.received.append(np.array(m.data)), qos.VOLTAGES)
-        self.ref_pub, self.pose_pub = connect_follower(probe, ROBOT, 'wheel_voltages')
+        # near follower_1's start, drifting and turning; answered on wheel_voltages
+        super().__init__(probe, ROBOT, 'wheel_voltages', states=False, diagnostics=False,
+                         start=(-4.0, 2.0, 0.0), drift=(0.03, -0.01, 0.02))
         probe.spin_for(0.5)   # let the post-discovery burst settle
         scenario = Scenario.load(1)
         self.params = scenario.follower_params(ROBOT)
         self.expected = build_controller(self.params, [self.params['formation.rho']],
                                          [self.params['formation.theta']])
         self.leader = build_leader(scenario.leader_params())
-        self.k = 0
         self.prev = None
 
-    def reference(self, stamp):
+    def leader_reference(self, stamp):
         """Publish the leader reference for a pose at ``stamp``; return it as received."""
         ref_stamp = stamp - REF_LEAD_NS
         ref = self.leader.reference(to_s(ref_stamp))
@@ -59,29 +59,12 @@ class Harness:
         self.probe.spin_for(0.05)   # the reference is delivered before the pose
         return Reference(to_s(ref_stamp), ref.p, ref.p_dot, ref.p_ddot)
 
-    def send_pose(self, msg):
-        """Publish a pose (re-sent if best effort lost it) and return the answer."""
-        count = len(self.received)
-        for _ in range(5):
-            self.pose_pub.publish(msg)
-            try:
-                self.probe.spin_until(lambda: len(self.received) > count, 1.0, 'voltages')
-                break
-            except AssertionError:
-                continue
-        assert len(self.received) == count + 1, 'no single answer to a pose'
-        return self.received[-1]
-
-    def scripted_pose(self, k):
-        """Return a pose near follower_1's start, drifting and turning."""
-        return np.array([-4.0 + 0.03 * k, 2.0 - 0.01 * k, 0.02 * k])
-
     def good_step(self):
         """One valid control step; return (received, expected) voltages."""
         stamp = T0_NS + self.k * STEP_NS
-        ref = self.reference(stamp).extrapolate(to_s(stamp))
-        pose = self.scripted_pose(self.k)
-        got = self.send_pose(pose_to_msg(pose, stamp, 'world'))
+        ref = self.leader_reference(stamp).extrapolate(to_s(stamp))
+        pose = self.pose(self.k)
+        got = self.send(pose_to_msg(pose, stamp, 'world'))
         measured = pose.copy()
         measured[2] = quaternion_roundtrip_yaw(pose[2])
         dt = 0.0 if self.prev is None else step_seconds(stamp, self.prev)
@@ -89,11 +72,6 @@ class Harness:
         self.prev = stamp
         self.k += 1
         return got, want
-
-    def bad_step(self, msg):
-        """Send a pose that must be rejected; return the answer."""
-        self.k += 1
-        return self.send_pose(msg)
 
 
 def _start_follower(ros_env, tmp_path, *extra):
@@ -119,17 +97,17 @@ def test_follower_matches_core_and_rejects_bad_input(ros_env, tmp_path):
             h = Harness(probe)
             last = _run_steps(h, 12)
             assert np.abs(last).max() > 0.1   # a non-trivial command
-            stale = pose_to_msg(h.scripted_pose(h.k), h.prev, 'world')   # repeated stamp
-            count = len(h.received)
+            stale = pose_to_msg(h.pose(h.k), h.prev, 'world')   # repeated stamp
+            count = len(h.voltages)
             h.pose_pub.publish(stale)
             probe.spin_for(0.3)
-            assert len(h.received) == count   # dropped: no answer, no zero volts (issue #13)
+            assert len(h.voltages) == count   # dropped: no answer, no zero volts (issue #13)
             _run_steps(h, 3)   # state untouched by the dropped pose
             stamp = T0_NS + h.k * STEP_NS
             nan_pose = pose_to_msg(np.array([np.nan, 0.0, 0.0]), stamp, 'world')
-            np.testing.assert_array_equal(h.bad_step(nan_pose), [0.0, 0.0])
-            wrong_frame = pose_to_msg(h.scripted_pose(h.k), T0_NS + h.k * STEP_NS, 'odom')
-            np.testing.assert_array_equal(h.bad_step(wrong_frame), [0.0, 0.0])
+            np.testing.assert_array_equal(h.bad(nan_pose), [0.0, 0.0])
+            wrong_frame = pose_to_msg(h.pose(h.k), T0_NS + h.k * STEP_NS, 'odom')
+            np.testing.assert_array_equal(h.bad(wrong_frame), [0.0, 0.0])
             # a short fail-safe resumes by itself, with the voltage ramp and the
             # re-approach (issue #19, unit-tested in test_follower_resume.py): controlled
             # again, no longer the plain core law at once
@@ -137,23 +115,13 @@ def test_follower_matches_core_and_rejects_bad_input(ros_env, tmp_path):
                 got, _want = h.good_step()
                 assert np.all(np.isfinite(got)) and np.abs(got).max() <= 24.0
             assert np.abs(got).max() > 0.0
-            count = len(h.received)
+            count = len(h.voltages)
             proc.send_signal(signal.SIGINT)
             assert proc.wait(10) == 0, output_of(proc)
-            probe.spin_until(lambda: len(h.received) > count, 5, 'the stop command')
-            np.testing.assert_array_equal(h.received[-1], [0.0, 0.0])
+            probe.spin_until(lambda: len(h.voltages) > count, 5, 'the stop command')
+            np.testing.assert_array_equal(h.voltages[-1], [0.0, 0.0])
     finally:
         stop_nodes([proc])
-
-
-def _param(name, value):
-    if isinstance(value, str):
-        v = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=value)
-    elif isinstance(value, list):
-        v = ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=value)
-    else:
-        v = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=float(value))
-    return ParameterMsg(name=name, value=v)
 
 
 @pytest.mark.ros
@@ -165,10 +133,8 @@ def test_runtime_parameters(ros_env, tmp_path):
         with ProbeNode(ros_env) as probe:
             h = Harness(probe)
             _run_steps(h, 8)
-            setter = probe.node.create_client(SetParameters, f'{NODE}/set_parameters')
-            request = SetParameters.Request(parameters=[
-                _param('voltage_limit', 2.0), _param('proposed.k_p', [20.0, 20.0])])
-            results = probe.call(setter, request).results
+            results = h.set_parameters([('voltage_limit', 2.0),
+                                        ('proposed.k_p', [20.0, 20.0])], timeout=10.0)
             assert all(r.successful for r in results), [r.reason for r in results]
             # expected: the core controller rebuilt with the change, its state carried over
             changed = dict(h.params, voltage_limit=2.0, **{'proposed.k_p': [20.0, 20.0]})
@@ -182,8 +148,7 @@ def test_runtime_parameters(ros_env, tmp_path):
                                         ('controller', 'pid', "'controller'"),
                                         ('formation.theta', 1.0e-3 + np.pi / 2, 'theta'),
                                         ('world_frame', 'map', 'read-only')):
-                result = probe.call(setter, SetParameters.Request(
-                    parameters=[_param(name, value)])).results[0]
+                result = h.set_parameter(name, value, timeout=10.0)
                 assert not result.successful, name
                 assert reason in result.reason, (name, result.reason)
             getter = probe.node.create_client(GetParameters, f'{NODE}/get_parameters')

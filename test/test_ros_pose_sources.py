@@ -10,18 +10,17 @@ One ``follower_team`` process hosts four followers configured by one parameter f
 import subprocess
 import sys
 
-from diagnostic_msgs.msg import DiagnosticArray
+from follower_driver import FollowerDriver
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
 from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
 from rclpy.qos import qos_profile_sensor_data, QoSProfile
 from ros_test_utils import params_files, ProbeNode, ROOT, stop_nodes
-from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 from wmr_formation_ros.core.leader import Reference
 from wmr_formation_ros.interface import contract
-from wmr_formation_ros.interface.diagnostics import INDEX, status_name, WARN
+from wmr_formation_ros.interface.diagnostics import INDEX, WARN
 from wmr_formation_ros.ros import qos
 from wmr_formation_ros.ros.conversions import pose_to_msg, reference_to_msg
 import yaml
@@ -72,13 +71,11 @@ class Sources:
 
     def __init__(self, probe):
         self.probe, node = probe, probe.node
-        self.rows = {r: [] for r in ROBOTS}
-        self.diag = {r: [] for r in ROBOTS}
-        for r in ROBOTS:
-            node.create_subscription(Float64MultiArray, f'/{r}/controller_state',
-                                     lambda m, r=r: self.rows[r].append(np.array(m.data)),
-                                     QoSProfile(depth=500))
-        node.create_subscription(DiagnosticArray, contract.DIAGNOSTICS.name, self._on_diag, 50)
+        # what each follower answers (this test publishes the poses of every type itself)
+        self.followers = {r: FollowerDriver(probe, r, state_qos=QoSProfile(depth=500),
+                                            connect=False) for r in ROBOTS}
+        self.rows = {r: d.states for r, d in self.followers.items()}
+        self.diag = {r: d.diagnostics for r, d in self.followers.items()}
         self.ref_pub = node.create_publisher(MultiDOFJointTrajectory, contract.REFERENCE.name,
                                              qos.REFERENCE_PUB)
         sensor = qos_profile_sensor_data   # what vrpn_mocap offers by default (sensor_data_qos)
@@ -90,12 +87,6 @@ class Sources:
         probe.spin_until(lambda: all(p.get_subscription_count() for p in self.pubs.values())
                          and self.ref_pub.get_subscription_count() > 0, 40, 'the followers')
         self.k = 0
-
-    def _on_diag(self, msg):
-        for s in msg.status:
-            for r in ROBOTS:
-                if s.name == status_name(r):
-                    self.diag[r].append(s)
 
     def now(self):
         return self.probe.node.get_clock().now().nanoseconds
@@ -168,9 +159,8 @@ def test_a_mocap_frame_that_is_not_world_frame_is_explained(team):
     # 1.5 s of fail-safe is longer than resume_window (1 s, issue #19): disarmed, it
     # moves again only once armed (back in the world frame)
     assert not _moves(team.run(0.5)['follower_4'])
-    from std_srvs.srv import Trigger
-    arm = team.probe.node.create_client(Trigger, '/follower_4/follower_controller/arm')
-    assert team.probe.call(arm, Trigger.Request(), resend=1.0).success
+    follower = team.followers['follower_4']
+    assert follower.trigger(follower.arm_client).success
     assert _moves(team.run(1.0)['follower_4'])
 
 

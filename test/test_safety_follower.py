@@ -14,111 +14,24 @@ import sys
 import time
 
 from conftest import make_ros_env
-from diagnostic_msgs.msg import DiagnosticArray
+from follower_driver import FollowerDriver
 import numpy as np
 import pytest
-from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
-from rcl_interfaces.srv import SetParameters
-from ros_test_utils import (connect_follower, output_of, params_files, ProbeNode, ROOT,
-                            start_node, stop_nodes)
-from std_msgs.msg import Float64MultiArray
-from std_srvs.srv import Trigger
+from ros_test_utils import output_of, params_files, ProbeNode, ROOT, start_node, stop_nodes
 
-from wmr_formation_ros.core.leader import Reference
-from wmr_formation_ros.core.timing import to_s
-from wmr_formation_ros.interface.diagnostics import ERROR, INDEX, OK, status_name, WARN
-from wmr_formation_ros.ros import qos
-from wmr_formation_ros.ros.conversions import pose_to_msg, reference_to_msg
+from wmr_formation_ros.interface.diagnostics import ERROR, INDEX, OK, WARN
+from wmr_formation_ros.ros.conversions import pose_to_msg
 
 # the real-time tier (issue #20): wall-clock DDS timing, `make test-realtime`
 pytestmark = pytest.mark.realtime
 
 ROBOT = 'follower_1'
-NODE = f'/{ROBOT}/follower_controller'
 LIMIT = 24.0
 POSE_TIMEOUT = 0.5
 PERIOD = 0.02
 # The follower runs on the wall clock: stamps are "now"; the probe shares the machine.
 SLACK = 0.15   # s of scheduling/DDS latency allowed on a loaded 2-core machine
 TIMEOUT_LINE = re.compile(r'fail-safe: pose timeout \(([0-9.]+) s without pose\)')
-
-
-class Driver:
-    """Test side of one follower: reference and pose publisher, answer collector."""
-
-    def __init__(self, probe):
-        node = probe.node
-        self.probe = probe
-        self.voltages = []   # (monotonic receipt time, data)
-        self.states = []     # controller state rows, in arrival order
-        self.diagnostics = []
-        node.create_subscription(
-            Float64MultiArray, f'/{ROBOT}/wheel_voltages',
-            lambda m: self.voltages.append((time.monotonic(), np.array(m.data))), qos.VOLTAGES)
-        node.create_subscription(
-            Float64MultiArray, f'/{ROBOT}/controller_state',
-            lambda m: self.states.append(np.array(m.data)),
-            qos.VOLTAGES)
-        node.create_subscription(
-            DiagnosticArray, '/diagnostics',
-            lambda m: self.diagnostics.extend(s for s in m.status
-                                              if s.name == status_name(ROBOT)), 10)
-        self.ref_pub, self.pose_pub = connect_follower(probe, ROBOT, 'controller_state')
-        self.last_stamp = None
-        self.k = 0
-
-    def now_ns(self):
-        """Wall-clock stamp (the follower's node clock)."""
-        return time.time_ns()
-
-    def reference(self, stamp, frame='world', corrupt=None):
-        """Publish a standing leader reference stamped ``stamp``."""
-        ref = Reference(to_s(stamp), np.array([0.2, 0.1, 0.05]), np.zeros(3), np.zeros(3))
-        msg = reference_to_msg(ref, stamp, frame)
-        if corrupt is not None:
-            corrupt(msg)
-        self.ref_pub.publish(msg)
-
-    def pose(self, k):
-        """Scripted pose near follower_1's formation place, moving."""
-        return np.array([-1.0 + 0.01 * k, 1.0 + 0.004 * k, 0.01 * k])
-
-    def send(self, msg, timeout=1.0):
-        """Publish a pose (re-sent if lost) and return its controller-state row."""
-        t = to_s(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
-        first = len(self.states)
-        self.first_publish = time.monotonic()   # before the follower can have received it
-
-        def answer():
-            return next((r for r in self.states[first:] if r[INDEX['t']] == t), None)
-        for _ in range(4):
-            self.pose_pub.publish(msg)
-            try:
-                self.probe.spin_until(lambda: answer() is not None, timeout, 'the answer')
-                return answer()
-            except AssertionError:
-                continue
-        raise AssertionError('no answer to a pose')
-
-    def good(self, ref=True):
-        """One valid step; return the state row."""
-        stamp = self.now_ns()
-        if ref:
-            self.reference(stamp - 2_000_000)
-            self.probe.spin_for(0.01)
-        row = self.send(pose_to_msg(self.pose(self.k), stamp, 'world'))
-        self.last_stamp = stamp
-        self.k += 1
-        return row
-
-    def bad(self, msg):
-        """Send a pose that must be rejected; return its state row."""
-        self.k += 1
-        return self.send(msg)
-
-    def pose_msg(self, stamp=None, frame='world'):
-        """Return a valid pose message at ``stamp`` (default: now)."""
-        return pose_to_msg(self.pose(self.k), self.now_ns() if stamp is None else stamp, frame)
 
 
 def assert_failsafe(row):
@@ -155,7 +68,8 @@ def follower(tmp_path_factory):
                        '-p', 'resume_window:=5.0'], env, tmp)
     try:
         with ProbeNode(env) as probe:
-            driver = Driver(probe)
+            # the scripted pose: near follower_1's formation place, moving
+            driver = FollowerDriver(probe, ROBOT, drift=(0.01, 0.004, 0.01))
             for _ in range(5):
                 driver.good()
             yield proc, driver
@@ -268,7 +182,7 @@ def test_pose_timeout_zeroes_then_reinitialises(follower):
     while time.monotonic() < deadline:
         d.reference(d.now_ns())
         d.probe.spin_for(PERIOD)
-    after = [(t - sent, u) for t, u in d.voltages[count:]]
+    after = [(t - sent, u) for t, u in zip(d.voltage_times[count:], d.voltages[count:])]
     zeros = [t for t, u in after if not u.any()]
     assert zeros, 'no zero voltages after the pose timeout'
     assert zeros[0] >= POSE_TIMEOUT   # causal: not before the deadline
@@ -310,8 +224,7 @@ def test_stale_reference_zeroes(follower):
     row = d.good()
     assert row[INDEX['u_r']] == 0.0 and row[INDEX['u_l']] == 0.0
     assert 'leader restarted' in output_of(_proc)
-    arm = d.probe.node.create_client(Trigger, f'{NODE}/arm')
-    assert d.probe.call(arm, Trigger.Request(), resend=1.0).success
+    assert d.trigger(d.arm_client).success
     assert_controlled(d.good())   # the leader is back
 
 
@@ -333,36 +246,26 @@ def test_garbage_never_yields_bad_voltages(follower):
         d.probe.spin_for(0.005)
     d.probe.spin_for(0.3)
     d.good()
-    u = np.array([v for _, v in d.voltages])
+    u = np.array(d.voltages)
     assert np.all(np.isfinite(u)) and np.abs(u).max() <= LIMIT
     assert proc.poll() is None, output_of(proc)
-
-
-def _param(name, value):
-    if isinstance(value, list):
-        v = ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=value)
-    else:
-        v = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=float(value))
-    return ParameterMsg(name=name, value=v)
 
 
 @pytest.mark.ros
 @pytest.mark.timeout(60)
 def test_runtime_parameters_validated(follower):
     _proc, d = follower
-    setter = d.probe.node.create_client(SetParameters, f'{NODE}/set_parameters')
     for name, value, reason in (
             ('voltage_limit', 30.0, "'hardware_voltage_limit'"),
             ('proposed.omega', [0.5, 0.5], 'condition (55)'),
             ('formation.theta', 1.56, 'badly conditioned'),
             ('pose_timeout', 0.0, "'pose_timeout'"),
             ('formation.transition_time', 0.0, "'formation.transition_time'")):
-        result = d.probe.call(setter, SetParameters.Request(
-            parameters=[_param(name, value)])).results[0]
+        result = d.set_parameter(name, value, timeout=10.0)
         assert not result.successful, name
         assert reason in result.reason, (name, result.reason)
     assert_controlled(d.good())
-    all_u = np.array([v for _, v in d.voltages])
+    all_u = np.array(d.voltages)
     assert np.all(np.isfinite(all_u)) and np.abs(all_u).max() <= LIMIT
 
 
