@@ -2,20 +2,24 @@
 A follower's neighbours over DDS (issue #22): bad neighbour input makes it fail safe, named.
 
 One ``follower_controller`` process with the safety filter on and one neighbour
-(``safety.neighbours: [follower_2]``), driven step by step by the test: it publishes the
-leader reference, follower_1's pose and follower_2's pose.  The follower waits for its
+(``safety.neighbours: [follower_2]``, whose pose a remap moved to a mocap topic, as
+``wmr-formation run --remap`` gives it), driven step by step by the test: it publishes
+the leader reference, follower_1's pose and follower_2's pose.  The follower waits for its
 neighbour before it controls; a neighbour pose in another frame, with NaN or stale (older
 than ``pose_timeout`` at the own pose) next to it makes it answer with zero voltages and
 report ``failsafe: neighbour follower_2 ...`` on ``/diagnostics``; good poses again and it
 resumes; the rejections are counted there.
 """
 
+import subprocess
+import sys
+
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 import numpy as np
 import pytest
-from ros_test_utils import connect_follower, output_of, params_files, ProbeNode, start_node, \
-    stop_nodes
+from ros_test_utils import (connect_follower, output_of, params_files, ProbeNode, ROOT,
+                            start_node, stop_nodes)
 from std_msgs.msg import Float64MultiArray
 
 from wmr_formation_ros.core.leader import build_leader
@@ -25,6 +29,7 @@ from wmr_formation_ros.ros import qos
 from wmr_formation_ros.ros.conversions import pose_to_msg, reference_to_msg
 
 ROBOT, NEIGHBOUR = 'follower_1', 'follower_2'
+MOCAP = '/vrpn_mocap/robot2/pose'   # where follower_2's pose is published (remapped)
 STATUS = f'{ROBOT}/follower_controller'
 T0_NS = 1_000_000_000
 STEP_NS = 20_000_000
@@ -42,7 +47,7 @@ class Harness:
                                  lambda m: self.received.append(np.array(m.data)), qos.VOLTAGES)
         node.create_subscription(DiagnosticArray, '/diagnostics', self._diagnostics, 100)
         self.ref_pub, self.pose_pub = connect_follower(probe, ROBOT, 'wheel_voltages')
-        self.nb_pub = node.create_publisher(PoseStamped, f'/{NEIGHBOUR}/pose', qos.POSE)
+        self.nb_pub = node.create_publisher(PoseStamped, MOCAP, qos.POSE)
         probe.spin_until(lambda: self.nb_pub.get_subscription_count() > 0, 30,
                          'the follower to subscribe its neighbour')
         probe.spin_for(0.5)
@@ -105,7 +110,8 @@ def test_bad_neighbour_input_makes_the_follower_fail_safe_naming_it(ros_env, tmp
     proc = start_node('follower_controller', [
         '-r', f'__ns:=/{ROBOT}', *params_files(1), '-p', f'pose_timeout:={TIMEOUT}',
         '-p', f'reference_timeout:={TIMEOUT}', '-p', 'safety.enabled:=true',
-        '-p', f'safety.neighbours:=[{NEIGHBOUR}]'], ros_env, tmp_path)
+        '-p', f'safety.neighbours:=[{NEIGHBOUR}]', '-r', f'/{NEIGHBOUR}/pose:={MOCAP}'],
+        ros_env, tmp_path)
     try:
         with ProbeNode(ros_env) as probe:
             h = Harness(probe)
@@ -137,3 +143,31 @@ def test_bad_neighbour_input_makes_the_follower_fail_safe_naming_it(ros_env, tmp
         assert f'neighbour {NEIGHBOUR} pose frame' in log and 'non-finite' in log, log
     finally:
         stop_nodes([proc])
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(90)
+def test_invalid_safety_and_schedule_parameters_stop_the_node(ros_env):
+    base = ['-r', f'__ns:=/{ROBOT}', *params_files(1), '-p', 'safety.enabled:=true']
+
+    def changes(times, rho, theta):
+        return ['-p', f'formation.changes.time:={times}', '-p', f'formation.changes.rho:={rho}',
+                '-p', f'formation.changes.theta:={theta}']
+    cases = [(changes('[5.0, 2.0]', '[1.0, 2.0]', '[0.1, 0.2]'), 'formation.changes.time'),
+             (changes('[5.0]', '[1.0, 2.0]', '[0.1]'), 'formation.changes.rho'),
+             (['-p', 'safety.arena:=[1.0, 0.0, 0.0, 1.0]'], 'safety.arena'),
+             (['-p', f'safety.neighbours:=[{NEIGHBOUR}, {NEIGHBOUR}]'], 'safety.neighbours')]
+    procs = [subprocess.Popen([sys.executable, '-m', 'wmr_formation_ros.nodes.follower_controller',
+                               '--ros-args', *base, *extra], env=ros_env, cwd=str(ROOT),
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+             for extra, _name in cases]
+    try:
+        for proc, (_extra, name) in zip(procs, cases):
+            out, _ = proc.communicate(timeout=60)
+            assert proc.returncode == 2, (name, out)
+            assert 'invalid configuration' in out and name in out, (name, out)
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
