@@ -194,6 +194,21 @@ class Team:
         """``(rho, theta)`` (N,) of the followers."""
         return self.scenario.formation()
 
+    def formation_at(self, times):
+        """
+        Return ``(rho, theta)`` (K, N) of the followers at ``times`` (K,) s of leader time.
+
+        Their scheduled changes (``formation.changes.*``) applied as the followers apply
+        them (:func:`~..core.formation_schedule.sample_formation`); constant without.
+        """
+        import numpy as np
+        from ..core.formation_schedule import sample_formation, ScheduledChanges
+        rows = [sample_formation(float(view['formation.rho']), float(view['formation.theta']),
+                                 ScheduledChanges.from_params(view), times)
+                for view in (self.scenario.follower_params(r) for r in self.robots)]
+        form = np.stack(rows, axis=1)
+        return form[..., 0], form[..., 1]
+
 
 @dataclass
 class Outcome:
@@ -428,8 +443,11 @@ def team_series(team, states):
     ``states`` is ``{robot: (M, SIZE) controller-state rows}``; each robot's rows are
     matched to the record's steps by stamp.
     """
+    import numpy as np
     from ..interface.record import read_record
-    series = read_record(team.record_npz, *team.formation())
+    with np.load(team.record_npz) as data:   # the formation of every step (issue #22)
+        times = data['t']
+    series = read_record(team.record_npz, *team.formation_at(times))
     series.pop('robots', None)
     for i, robot in enumerate(team.robots):
         rows = states.get(robot)
