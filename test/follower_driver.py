@@ -16,7 +16,9 @@ from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
+from rclpy.qos import QoSProfile
 from ros_test_utils import connect_follower
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
@@ -29,6 +31,8 @@ from wmr_formation_ros.ros.conversions import pose_to_msg, reference_to_msg, tim
 # the standing leader of these tests: at rest at (0.2 m, 0.1 m, 0.05 rad)
 STANDING = Reference(0.0, np.array([0.2, 0.1, 0.05]), np.zeros(3), np.zeros(3))
 REFERENCE_LAG_NS = 2_000_000   # references are stamped 2 ms before the pose they serve
+# a reader that keeps what arrived while this process was not scheduled (reliable)
+DEEP = QoSProfile(depth=500)
 
 
 def parameter(name, value):
@@ -75,6 +79,10 @@ class FollowerDriver:
         subscribed) and ``/diagnostics``.
     state_qos : rclpy.qos.QoSProfile
         The profile of the ``controller_state`` reader.
+    stamped : bool
+        Subscribe ``wheel_voltages_stamped`` (published while subscribed): every
+        command with the follower's own stamp (the pose's, or its clock's for a
+        watchdog zero), kept by a deep reader.
     connect : bool
         Create the reference and pose publishers and wait for the follower; ``False``
         for a test that publishes itself (a team, a relay) and only listens here.
@@ -91,6 +99,8 @@ class FollowerDriver:
         Every ``controller_state`` row and its receipt time.
     diagnostics : list of diagnostic_msgs.msg.DiagnosticStatus
         The follower's ``/diagnostics`` statuses, in arrival order.
+    stamped : list of sensor_msgs.msg.JointState
+        Every ``wheel_voltages_stamped`` message, in arrival order.
     k : int
         The next step of the pose script.
 
@@ -99,8 +109,8 @@ class FollowerDriver:
     tries = 4   # publications of a pose in :meth:`send`, 1 s apart
 
     def __init__(self, probe, robot='follower_1', answer_topic='controller_state', *,
-                 states=True, diagnostics=True, state_qos=qos.VOLTAGES, connect=True,
-                 start=(-1.0, 1.0, 0.0), drift=(0.01, 0.0, 0.01)):
+                 states=True, diagnostics=True, state_qos=qos.VOLTAGES, stamped=False,
+                 connect=True, start=(-1.0, 1.0, 0.0), drift=(0.01, 0.0, 0.01)):
         node = probe.node
         self.probe, self.robot = probe, robot
         self.node_name = f'/{robot}/follower_controller'
@@ -108,7 +118,7 @@ class FollowerDriver:
         self.start, self.drift = np.asarray(start, float), np.asarray(drift, float)
         self.voltages, self.voltage_times = [], []
         self.states, self.state_times = [], []
-        self.diagnostics = []
+        self.diagnostics, self.stamped = [], []
         node.create_subscription(Float64MultiArray, f'/{robot}/wheel_voltages',
                                  self._on_voltages, qos.VOLTAGES)
         if states:
@@ -119,6 +129,9 @@ class FollowerDriver:
                 DiagnosticArray, '/diagnostics',
                 lambda m: self.diagnostics.extend(s for s in m.status
                                                   if s.name == status_name(robot)), 10)
+        if stamped:
+            node.create_subscription(JointState, f'/{robot}/wheel_voltages_stamped',
+                                     self.stamped.append, DEEP)
         self.ref_pub = self.pose_pub = None
         if connect:
             self.ref_pub, self.pose_pub = connect_follower(probe, robot, answer_topic)

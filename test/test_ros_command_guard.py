@@ -17,19 +17,15 @@ import time
 
 from conftest import make_ros_env, release_domain
 from diagnostic_msgs.msg import DiagnosticArray
+from follower_driver import FollowerDriver
 import numpy as np
 import pytest
-from ros_test_utils import (connect_follower, output_of, params_files, ProbeNode, ROOT,
-                            start_node, stop_nodes)
+from ros_test_utils import output_of, params_files, ProbeNode, ROOT, start_node, stop_nodes
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
 
-from wmr_formation_ros.core.leader import Reference
-from wmr_formation_ros.core.timing import to_s
 from wmr_formation_ros.interface import contract
 from wmr_formation_ros.ros import qos
-from wmr_formation_ros.ros.conversions import (pose_to_msg, reference_to_msg, time_to_ns,
-                                               voltages_to_joint_state)
+from wmr_formation_ros.ros.conversions import time_to_ns, voltages_to_joint_state
 from wmr_formation_ros.supervision.command_guard import WHEEL_JOINTS
 
 # the real-time tier (issue #20): wall-clock DDS timing, `make test-realtime`
@@ -40,7 +36,7 @@ TIMEOUT = 0.1        # s, command_timeout of the guard under test
 MAX_AGE = 0.1        # s, max_command_age
 RATE = 100.0         # Hz, the guard's loop
 PERIOD = 1.0 / RATE
-SLACK = 0.1          # s of scheduling and DDS delivery allowed on a loaded 2-core machine
+SLACK = 0.1          # s the guard may wake late on its own deadline (a loaded 2-core machine)
 COMMAND_PERIOD = 0.02   # s, a 50 Hz follower
 TIMEOUT_LINE = re.compile(r'command time-out: no accepted command for ([0-9.]+) ms')
 
@@ -209,29 +205,40 @@ def test_when_commands_stop_the_driver_gets_zero_within_the_time_out_and_one_per
     latencies, own = [], []
     for _ in range(5):
         last = rig.stream([2.0, 2.0], 0.4)
-        rig.probe.spin_for(TIMEOUT + PERIOD + 2 * SLACK)
-        got = rig.received()
-        after = got[got[:, 0] > last]
-        zero = after[np.all(after[:, 1:] == 0.0, axis=1)]
-        assert len(zero), 'no zero at the driver after the commands stopped'
-        latency = (zero[0, 0] - last) * 1e-9
+
+        def after():   # what the driver received after the last command was sent
+            got = rig.received()
+            return got[got[:, 0] > last]
+
+        def zeros():
+            got = after()
+            return got[np.all(got[:, 1:] == 0.0, axis=1)]
+        # how soon is the guard's promise (its log, below); how late this process and
+        # the driver are scheduled is not
+        rig.probe.spin_until(lambda: len(zeros()), 5, 'a zero at the driver')
+        first = zeros()[0, 0]
+        latency = (first - last) * 1e-9
         latencies.append(latency)
         # the guard never zeroes early, and nothing but 2.0 or zero reaches the driver
         assert latency >= TIMEOUT - 1e-3
-        assert set(map(tuple, after[:, 1:].tolist())) <= {(2.0, 2.0), (0.0, 0.0)}
-        # while timed out, zeros keep coming at the guard's rate (a stream for the driver)
-        rig.probe.spin_for(0.5)
-        got = rig.received()
-        tail = got[got[:, 0] > zero[0, 0]]
-        assert np.all(tail[:, 1:] == 0.0) and len(tail) >= 0.5 * RATE * 0.5
+        assert set(map(tuple, after()[:, 1:].tolist())) <= {(2.0, 2.0), (0.0, 0.0)}
+        # while timed out, zeros keep coming at the guard's rate (a stream for the
+        # driver): at least half of them in 0.5 s of the driver's clock
+        rig.probe.spin_until(lambda: after()[-1, 0] > first + 0.5e9, 5, 'zeros for 0.5 s')
+        got = after()
+        tail = got[got[:, 0] > first]
+        assert np.all(tail[:, 1:] == 0.0)
+        assert (tail[:, 0] <= first + 0.5e9).sum() >= 0.5 * RATE * 0.5
     own = [float(x) for x in TIMEOUT_LINE.findall(output_of(rig.guard))][-5:]
     print(f'\ntime-out: driver saw zero {", ".join(f"{x * 1e3:.1f}" for x in latencies)} ms '
           f'after the last command was sent (command_timeout {TIMEOUT * 1e3:g} ms, period '
           f'{PERIOD * 1e3:g} ms); the guard zeroed after {", ".join(f"{x:.1f}" for x in own)}'
           ' ms of silence by its own clock')
     assert len(own) == 5
-    assert max(own) <= (TIMEOUT + PERIOD + SLACK) * 1e3   # the guard's own promise
-    assert max(latencies) <= TIMEOUT + PERIOD + 2 * SLACK   # end to end, DDS included
+    # the guard's own promise, by its clock: zero once no command was accepted for
+    # command_timeout, at its next tick (the allowance: its own wake-up on this machine);
+    # end to end (printed) adds this process's sending and two DDS deliveries
+    assert min(own) >= TIMEOUT * 1e3 and max(own) <= (TIMEOUT + PERIOD + SLACK) * 1e3
 
 
 @pytest.mark.ros
@@ -283,25 +290,11 @@ def test_the_follower_publishes_its_voltages_stamped_with_the_pose_it_answers(ro
     robot = 'follower_3'
     proc = start_node('follower_controller', ['-r', f'__ns:=/{robot}', *params_files(1)],
                       env, tmp, tag='follower')
-    node = probe.node
-    stamped, voltages = [], []
     try:
-        node.create_subscription(JointState, f'/{robot}/wheel_voltages_stamped',
-                                 stamped.append, qos.of(contract.WHEEL_VOLTAGES_STAMPED))
-        node.create_subscription(Float64MultiArray, f'/{robot}/wheel_voltages',
-                                 lambda m: voltages.append(list(m.data)), qos.VOLTAGES)
-        ref_pub, pose_pub = connect_follower(probe, robot, 'wheel_voltages_stamped')
-        sent = []
-        for k in range(60):
-            stamp = time.time_ns()
-            ref = Reference(to_s(stamp), np.array([0.2, 0.1, 0.05]), np.zeros(3),
-                            np.zeros(3))
-            ref_pub.publish(reference_to_msg(ref, stamp - 2 * MS, 'world'))
-            probe.spin_for(0.005)
-            pose_pub.publish(pose_to_msg(np.array([-1.0 + 0.01 * k, 1.0, 0.01 * k]), stamp,
-                                         'world'))
-            sent.append(stamp)
-            probe.spin_for(COMMAND_PERIOD)
+        follower = FollowerDriver(probe, robot, 'wheel_voltages_stamped', states=False,
+                                  diagnostics=False, stamped=True)
+        stamped = follower.stamped
+        sent = follower.steps(60, period=COMMAND_PERIOD, settle=0.0)
         probe.spin_until(lambda: len(stamped) >= 20, 10, 'stamped voltages')
         answers = [m for m in stamped if time_to_ns(m.header.stamp) in set(sent)]
         assert len(answers) >= 20
@@ -321,7 +314,7 @@ def test_the_follower_publishes_its_voltages_stamped_with_the_pose_it_answers(ro
         assert stop_nodes([proc])[0] == 0
         probe.spin_for(0.3)
         assert list(stamped[-1].effort) == [0.0, 0.0]
-        n = len(stamped)
+        n, voltages = len(stamped), [list(u) for u in follower.voltages]
         assert n <= len(voltages)
         assert [list(m.effort) for m in stamped] == voltages[len(voltages) - n:]
     finally:

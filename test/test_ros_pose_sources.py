@@ -10,12 +10,12 @@ One ``follower_team`` process hosts four followers configured by one parameter f
 import subprocess
 import sys
 
-from follower_driver import FollowerDriver
+from follower_driver import DEEP, FollowerDriver
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
 from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
-from rclpy.qos import qos_profile_sensor_data, QoSProfile
+from rclpy.qos import qos_profile_sensor_data
 from ros_test_utils import params_files, ProbeNode, ROOT, stop_nodes
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 from wmr_formation_ros.core.leader import Reference
@@ -72,7 +72,7 @@ class Sources:
     def __init__(self, probe):
         self.probe, node = probe, probe.node
         # what each follower answers (this test publishes the poses of every type itself)
-        self.followers = {r: FollowerDriver(probe, r, state_qos=QoSProfile(depth=500),
+        self.followers = {r: FollowerDriver(probe, r, state_qos=DEEP,
                                             connect=False) for r in ROBOTS}
         self.rows = {r: d.states for r, d in self.followers.items()}
         self.diag = {r: d.diagnostics for r, d in self.followers.items()}

@@ -14,20 +14,21 @@ import sys
 import time
 
 from conftest import make_ros_env
-from follower_driver import FollowerDriver
+from follower_driver import FollowerDriver, REFERENCE_LAG_NS
 import numpy as np
 import pytest
 from ros_test_utils import output_of, params_files, ProbeNode, ROOT, start_node, stop_nodes
 
+from wmr_formation_ros.core.timing import to_s
 from wmr_formation_ros.interface.diagnostics import ERROR, INDEX, OK, WARN
-from wmr_formation_ros.ros.conversions import pose_to_msg
+from wmr_formation_ros.ros.conversions import pose_to_msg, time_to_ns
 
 # the real-time tier (issue #20): wall-clock DDS timing, `make test-realtime`
 pytestmark = pytest.mark.realtime
 
 ROBOT = 'follower_1'
 LIMIT = 24.0
-POSE_TIMEOUT = 0.5
+POSE_TIMEOUT = REFERENCE_TIMEOUT = 0.5
 PERIOD = 0.02
 # The follower runs on the wall clock: stamps are "now"; the probe shares the machine.
 SLACK = 0.15   # s of scheduling/DDS latency allowed on a loaded 2-core machine
@@ -47,6 +48,18 @@ def assert_controlled(row):
     assert np.all(np.isfinite(u)) and np.abs(u).max() > 1e-3
     sent = row[[INDEX['u_r'], INDEX['u_l']]]
     assert np.all(np.isfinite(sent)) and np.abs(sent).max() <= LIMIT
+
+
+def _status_after(d, first, *levels):
+    """1 + index of the first status from ``first`` on at one of ``levels``, else 0."""
+    return next((k + 1 for k in range(first, len(d.diagnostics))
+                 if d.diagnostics[k].level in [bytes([lv]) for lv in levels]), 0)
+
+
+def _stamped_after(d, stamp_ns):
+    """``(stamp ns, [u_r, u_l])`` of the follower's stamped commands after ``stamp_ns``."""
+    return [(time_to_ns(m.header.stamp), list(m.effort)) for m in d.stamped
+            if time_to_ns(m.header.stamp) > stamp_ns]
 
 
 def _set_quaternion(msg, x, y, z, w):
@@ -69,7 +82,7 @@ def follower(tmp_path_factory):
     try:
         with ProbeNode(env) as probe:
             # the scripted pose: near follower_1's formation place, moving
-            driver = FollowerDriver(probe, ROBOT, drift=(0.01, 0.004, 0.01))
+            driver = FollowerDriver(probe, ROBOT, drift=(0.01, 0.004, 0.01), stamped=True)
             for _ in range(5):
                 driver.good()
             yield proc, driver
@@ -95,17 +108,20 @@ def test_bad_poses_fail_safe_and_recover(follower):
                                                     'world'),
     }
     for name, make in cases.items():
+        first = len(d.diagnostics)
         row = d.bad(make())
         try:
             assert_failsafe(row)
         except AssertionError as exc:
             raise AssertionError(f'{name}: not rejected') from exc
-        d.probe.spin_for(0.05)
-        diag = d.diagnostics[-1]
-        assert diag.level == bytes([ERROR]) and diag.message.startswith('failsafe:'), name
+        # the follower publishes its status at once on the change, in order: an ERROR
+        # naming the fail-safe, then OK/WARN on good data (how late this process
+        # receives them is not the follower's)
+        d.probe.spin_until(lambda: _status_after(d, first, ERROR), 5, f'{name}: ERROR')
+        first = _status_after(d, first, ERROR)
+        assert d.diagnostics[first - 1].message.startswith('failsafe:'), name
         assert_controlled(d.good())   # recovers at once on good data
-        d.probe.spin_for(0.05)
-        assert d.diagnostics[-1].level in (bytes([OK]), bytes([WARN])), name
+        d.probe.spin_until(lambda: _status_after(d, first, OK, WARN), 5, f'{name}: recovered')
     assert proc.poll() is None
 
 
@@ -122,9 +138,11 @@ def test_repeated_and_reordered_poses_are_dropped_without_output_and_counted(fol
     assert len(d.voltages) == volts   # no answer at all, in particular no zero volts
     row = d.good()
     assert_controlled(row)
-    d.probe.spin_for(1.2)   # the periodic diagnostics
-    values = {kv.key: kv.value for kv in d.diagnostics[-1].values}
-    assert int(values['poses_repeated']) >= 2 and int(values['poses_out_of_order']) >= 1
+
+    def counted():   # the periodic diagnostics (1 Hz) count the dropped poses
+        values = {kv.key: kv.value for kv in d.diagnostics[-1].values}
+        return int(values['poses_repeated']) >= 2 and int(values['poses_out_of_order']) >= 1
+    d.probe.spin_until(counted, 5, 'the dropped poses counted on /diagnostics')
 
 
 @pytest.mark.ros
@@ -186,11 +204,22 @@ def test_pose_timeout_zeroes_then_reinitialises(follower):
     zeros = [t for t, u in after if not u.any()]
     assert zeros, 'no zero voltages after the pose timeout'
     assert zeros[0] >= POSE_TIMEOUT   # causal: not before the deadline
-    # the deadline as the follower measured it (this process may receive late)
+    # the deadline as the follower measured it (this process may receive late); the
+    # allowance is the follower's own wake-up on this machine (a real-time promise)
     gaps = [float(g) for g in TIMEOUT_LINE.findall(output_of(proc))[earlier:]]
     assert gaps and POSE_TIMEOUT <= gaps[0] <= POSE_TIMEOUT + PERIOD + SLACK, gaps
     assert all(not u.any() for _, u in after)          # nothing but zeros
-    assert len(zeros) >= 0.5 * (1.0 - SLACK) / PERIOD  # kept at zero, ~ control rate
+    # kept at zero at about the control rate, by the follower's own stamps of its
+    # watchdog zeros (when this process received them is not the follower's)
+    d.probe.spin_until(lambda: _stamped_after(d, d.last_stamp), 5, 'a stamped zero')
+    first = _stamped_after(d, d.last_stamp)[0][0]
+    assert first >= d.last_stamp + POSE_TIMEOUT * 1e9   # by its clock, after the time-out
+    d.probe.spin_until(lambda: _stamped_after(d, first + 0.5e9), 5,
+                       'the zeros stamped 0.5 s after the first')
+    commands = _stamped_after(d, d.last_stamp)
+    assert all(u == [0.0, 0.0] for _, u in commands)
+    window = [t for t, _ in commands if t <= first + 0.5e9]
+    assert len(window) >= 0.5 * (1.0 - SLACK) / PERIOD, np.diff(window) * 1e-9
     d.probe.spin_for(0.05)
     assert any(s.message == 'failsafe: pose timeout' or 'pose timeout' in s.message
                for s in d.diagnostics[-3:])
@@ -207,6 +236,7 @@ def test_pose_timeout_zeroes_then_reinitialises(follower):
 def test_stale_reference_zeroes(follower):
     _proc, d = follower
     d.good()
+    fresh = d.last_stamp - REFERENCE_LAG_NS   # the newest reference the follower accepted
     lag = 0.8   # s; reference_timeout = 0.5 s
     rows = []
     start = time.monotonic()
@@ -215,9 +245,11 @@ def test_stale_reference_zeroes(follower):
         # last one, then accepted (fresh receipt) yet stale at the pose stamp
         d.reference(d.now_ns() - int(lag * 1e9))
         d.probe.spin_for(0.005)
-        rows.append((time.monotonic() - start, d.good(ref=False)))
-    late = [r for t, r in rows if t > POSE_TIMEOUT + SLACK]
-    assert late and all(r[INDEX['failsafe']] == 1.0 for r in late)
+        rows.append(d.good(ref=False))
+    # by the stamps (not by when this process sent or received): every pose stamped more
+    # than reference_timeout after the newest reference of the follower is refused
+    late = [r for r in rows if r[INDEX['t']] > to_s(fresh) + REFERENCE_TIMEOUT + 1e-6]
+    assert len(late) >= 10 and all(r[INDEX['failsafe']] == 1.0 for r in late)
     assert all(r[INDEX['u_r']] == 0.0 and r[INDEX['u_l']] == 0.0 for r in late)
     # references 0.8 s in the past are a new time line: a restarted leader, which
     # disarms the follower (issue #19); nothing moves until ~/arm
