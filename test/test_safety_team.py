@@ -32,13 +32,12 @@ import time
 import warnings
 
 from conftest import make_ros_env
+from follower_driver import FollowerDriver, parameter
 from geometry_msgs.msg import PoseStamped
 import numpy as np
 import pytest
-from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from ros_test_utils import output_of, params_files, ProbeNode, start_node, stop_nodes
-from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from wmr_formation_ros.core.formation import output
@@ -94,14 +93,6 @@ class Relay:
                 self.last[robot] = (time.monotonic(), time.time_ns())
 
 
-def _params(names_values):
-    out = []
-    for name, value in names_values:
-        out.append(ParameterMsg(name=name, value=ParameterValue(
-            type=ParameterType.PARAMETER_DOUBLE, double_value=float(value))))
-    return out
-
-
 @pytest.fixture(scope='module')
 def run(tmp_path_factory):
     """Run the whole fault schedule once; return everything the tests check."""
@@ -135,15 +126,9 @@ def run(tmp_path_factory):
         with ProbeNode(env) as probe:
             node = probe.node
             relay = Relay(node)
-            for r in ROBOTS:
-                node.create_subscription(
-                    Float64MultiArray, f'/{r}/wheel_voltages',
-                    lambda m, r=r: data['volts'][r].append((time.monotonic(),
-                                                            np.array(m.data))), qos.VOLTAGES)
-                node.create_subscription(
-                    Float64MultiArray, f'/{r}/controller_state',
-                    lambda m, r=r: data['states'][r].append((time.monotonic(),
-                                                             np.array(m.data))), qos.VOLTAGES)
+            # what the followers answer, with receipt times (the relay sends their poses)
+            answers = {r: FollowerDriver(probe, r, diagnostics=False, connect=False)
+                       for r in ROBOTS}
 
             def spin(until, action=None):
                 while time.monotonic() < until:
@@ -183,11 +168,10 @@ def run(tmp_path_factory):
             mark('D')
             followers['follower_1_restarted'] = follower('follower_1', 'follower_1_restarted')
             spin(t0 + TIMES['E'] - 2.0)
-            setter = node.create_client(SetParameters,
-                                        '/follower_2/follower_controller/set_parameters')
+            setter = answers['follower_2'].setter
             spin(t0 + TIMES['E'], setter.service_is_ready)
-            future = setter.call_async(SetParameters.Request(parameters=_params(
-                [('formation.rho', NEW_RHO), ('formation.theta', NEW_THETA)])))
+            future = setter.call_async(SetParameters.Request(parameters=[
+                parameter('formation.rho', NEW_RHO), parameter('formation.theta', NEW_THETA)]))
             mark('E')                                # E: formation change
             spin(t0 + TIMES['end'])
             # a response can be lost while the service still discovers our reader: the
@@ -197,6 +181,9 @@ def run(tmp_path_factory):
             assert (future.done() and all(r.successful for r in future.result().results)) \
                 or applied
             mark('end')
+            for r, d in answers.items():
+                data['volts'][r] = list(zip(d.voltage_times, d.voltages))
+                data['states'][r] = list(zip(d.state_times, d.states))
             data['alive'] = {r: p.poll() is None for r, p in followers.items()
                              if r != 'follower_1'}
     finally:
@@ -391,8 +378,15 @@ def test_killed_follower_restarts_and_reconverges(run):
     checked = during & ~stalls
     assert checked.sum() > 100, (checked.sum(), during.sum())
     assert err[checked, 1].max() < BOUND, err[checked, 1].max()
-    # the simulator brakes the robot of the dead follower (command_timeout)
-    dead = _window(run, _wall(run, 'D', COMMAND_TIMEOUT + 0.06), _wall(run, 'D', 0.6))
+    # the simulator brakes the robot of the dead follower on its own command_timeout
+    # (its log: when and after how long by its clock), and the robot stays braked
+    braked = _log_lines(run['logs']['sim'], ('follower_1: no voltage command',),
+                        _wall(run, 'D') * 1e-9, _wall(run, 'D', 0.6) * 1e-9)
+    assert braked, run['logs']['sim']
+    t_brake, text = braked[0]
+    gap = float(re.search(r'command for ([0-9.]+) s', text).group(1))
+    assert COMMAND_TIMEOUT <= gap <= COMMAND_TIMEOUT + PERIOD + SLACK, text
+    dead = _window(run, int((t_brake + PERIOD) * 1e9), _wall(run, 'D', 0.6))
     assert dead.sum() >= 5 and not run['series']['u'][dead, 0].any()
     end = _window(run, _wall(run, 'end', -2.0), _wall(run, 'end'))
     assert err[end, 0].max() < BOUND, err[end, 0].max()
