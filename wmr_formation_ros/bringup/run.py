@@ -87,7 +87,7 @@ class RunOptions:
     followers_per_process : int, optional
         Followers per ``follower_team`` process (1: one ``follower_controller`` each);
         default :func:`wmr_formation_ros.bringup.team.default_followers_per_process`
-        (simulated teams above 8 followers in groups of at most 8).
+        (a simulated team: one ``follower_team`` process per core).
     executor : str, optional
         ``events`` | ``single``: the nodes' rclpy executor.
     only : tuple of str
@@ -444,9 +444,11 @@ def team_series(team, states):
     matched to the record's steps by stamp.
     """
     import numpy as np
-    from ..interface.record import read_record
+    from ..interface.record import leader_times, read_record
     with np.load(team.record_npz) as data:   # the formation of every step (issue #22)
-        times = data['t']
+        record = {k: data[k] for k in data.files}
+    times = leader_times(record, record['stamp_ns'])   # scheduled changes run on it
+    times = record['t'] if times is None else np.nan_to_num(times, nan=0.0)
     series = read_record(team.record_npz, *team.formation_at(times))
     series.pop('robots', None)
     for i, robot in enumerate(team.robots):

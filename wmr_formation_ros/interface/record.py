@@ -5,7 +5,8 @@ The simulator saves one ``.npz`` with, per control step ``k``: ``t`` (s since th
 start), ``stamp_ns``, true ``pose`` (K, N, 3) and body velocity ``v`` before the
 step, the published ``pose_measured`` and the applied voltages ``u`` (K, N, 2)
 held over the step; plus every leader reference it received
-(``reference_stamp_ns``, ``reference_p``/``_p_dot``/``_p_ddot``) and ``robots``.
+(``reference_stamp_ns``, ``reference_p``/``_p_dot``/``_p_ddot``, and the leader's own
+time of each, ``reference_leader_ns``, from its ``time_from_start``) and ``robots``.
 :func:`read_record` turns it into the series of
 :func:`wmr_formation_ros.core.simulation.simulate` (what a record cannot know,
 such as the controllers' internal estimates, is NaN) so that
@@ -16,7 +17,7 @@ import numpy as np
 
 from .diagnostics import SERIES_FIELDS
 from ..core.metrics import compute_metrics
-from ..core.reference import held_references
+from ..core.reference import held_references, hold_index
 from ..core.series import derive, unknown
 
 
@@ -28,10 +29,13 @@ class Recorder:
         self.mode = mode
         self.rows = []
         self.references = {}
+        self.leader_ns = {}
 
-    def add_reference(self, stamp_ns, ref):
-        """Remember a received leader reference."""
+    def add_reference(self, stamp_ns, ref, leader_ns=None):
+        """Remember a received leader reference (``leader_ns``: its leader time, ns)."""
         self.references[int(stamp_ns)] = ref
+        if leader_ns is not None:
+            self.leader_ns[int(stamp_ns)] = int(leader_ns)
 
     def add(self, t, stamp_ns, pose, v, measured, u):
         """Append one control step."""
@@ -55,7 +59,29 @@ class Recorder:
             reference_stamp_ns=np.array(stamps, dtype=np.int64),
             reference_p=np.array([r.p for r in refs]).reshape(-1, 3),
             reference_p_dot=np.array([r.p_dot for r in refs]).reshape(-1, 3),
-            reference_p_ddot=np.array([r.p_ddot for r in refs]).reshape(-1, 3))
+            reference_p_ddot=np.array([r.p_ddot for r in refs]).reshape(-1, 3),
+            reference_leader_ns=np.array([self.leader_ns.get(s, -1) for s in stamps],
+                                         dtype=np.int64))
+
+
+def leader_times(record, stamps_ns):
+    """
+    Return the leader's own time (s) at each stamp, or None if the record lacks it.
+
+    The newest reference not after each stamp gives its leader time plus the stamp's
+    lead over it (NaN before the first reference); a record without
+    ``reference_leader_ns`` (older, or a leader that sent none) gives None.
+    """
+    leader = record.get('reference_leader_ns')
+    if leader is None or not len(leader) or np.any(leader < 0):
+        return None
+    ref_ns = np.asarray(record['reference_stamp_ns'], dtype=np.int64)
+    stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
+    idx = hold_index(ref_ns, stamps_ns)
+    out = np.full(len(stamps_ns), np.nan)
+    ok = idx >= 0
+    out[ok] = (leader[idx[ok]] + (stamps_ns[ok] - ref_ns[idx[ok]])) / 1e9
+    return out
 
 
 def leader_at(record, stamps_ns):
