@@ -16,7 +16,7 @@ import time
 
 from wmr_formation_ros.bringup.processes import (child_env, free_domain_id, node_command,
                                                  NodeProcess, stop_processes)
-from wmr_formation_ros.bringup.team import replicated_file
+from wmr_formation_ros.bringup.team import replicated_file, write_figure_eight_team
 from wmr_formation_ros.core.config import scenario_files
 
 CLK_TCK = os.sysconf('SC_CLK_TCK')
@@ -51,13 +51,17 @@ def rss_mb(pid):
 class Team:
     """Node processes of one benchmark run (context manager; stops them on exit)."""
 
-    def __init__(self, followers=4, executor='events', workdir=None, scenario=1):
+    def __init__(self, followers=4, executor='events', workdir=None, scenario=1,
+                 figure_eight=False, domain=None):
         self.workdir = Path(workdir or tempfile.mkdtemp(prefix='wmr_bench_'))
         self.workdir.mkdir(parents=True, exist_ok=True)
-        self.domain = free_domain_id()
+        self.domain = free_domain_id() if domain is None else int(domain)
         self.env = child_env(self.domain, self.workdir / 'ros_log', executor=executor)
         extra = []
-        if followers != 4 or scenario != 1:
+        if figure_eight:   # the grid team of config/team_32_figure_eight.yaml, N followers
+            scenario = str(write_figure_eight_team(
+                followers, self.workdir / f'team_{followers}_figure_eight.yaml'))
+        elif followers != 4 or scenario != 1:
             extra.append(str(replicated_file(scenario, followers,
                                              self.workdir / f'team_{followers}.yaml')))
         self.files = [str(f) for f in scenario_files(scenario, 'default', extra)]

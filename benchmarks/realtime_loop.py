@@ -14,6 +14,17 @@ with exactly one message).  The first ``--skip`` s (discovery burst) are left
 out.  CPU = utime + stime from /proc/<pid>/stat over the measured window, RSS
 from /proc/<pid>/status at its end.  ``--followers`` may list several team sizes
 (the capacity search of BENCHMARKS.md).
+
+The real-time curve of issue #21: ``--figure-eight`` runs the grid team of
+``config/team_32_figure_eight.yaml`` with N followers
+(:func:`wmr_formation_ros.bringup.team.write_figure_eight_team`), ``--per-process -1``
+the bringup's default layout (one ``follower_team`` process per core,
+:func:`~wmr_formation_ros.bringup.team.default_followers_per_process`); the simulator's
+record then gives each follower's tracking: the rms of ``||e||`` (true poses) over the
+last 5 s of the run.
+
+    .venv/bin/python benchmarks/realtime_loop.py --figure-eight --per-process -1 \
+        --followers 4,8,16,32 --duration 40
 """
 
 import argparse
@@ -23,19 +34,33 @@ import sys
 import time
 
 from harness import cpu_seconds, machine, percentile, rss_mb, Team
+import numpy as np
+from wmr_formation_ros.bringup.team import default_followers_per_process
+from wmr_formation_ros.core.simulation import Scenario
+from wmr_formation_ros.interface.record import read_record
 
 
-def run_once(n, duration, skip, executor, per_process):
+def final_rms(record, files, window=5.0):
+    """Rms ``||e||`` (m, true poses) of every follower over the last ``window`` s."""
+    rho, theta = Scenario(files).formation()
+    series = read_record(record, rho, theta)
+    t, e = series['t'], np.linalg.norm(series['e'], axis=2)
+    last = (t >= t[-1] - window) & np.all(np.isfinite(e), axis=1)
+    return np.sqrt(np.mean(e[last] ** 2, axis=0))
+
+
+def run_once(n, duration, skip, executor, per_process, figure_eight=False):
     """One real-time run; return the figures."""
-    with Team(n, executor) as team:
+    with Team(n, executor, figure_eight=figure_eight) as team:
         tags = team.start_followers(per_process)
         team.start('virtual_leader', 'virtual_leader')
         for tag in tags:
             team.wait_log(tag, 'controller, rho=', 120)
         stats = team.workdir / 'stats.json'
+        record = team.workdir / 'record.npz'
         team.start('plant_simulator', 'plant_simulator', (), [
             '-p', f'duration:={float(skip + duration + 15.0)}', '-p', f'stats_path:={stats}',
-            '-p', f'stats_skip:={float(skip)}'])
+            '-p', f'stats_skip:={float(skip)}', '-p', f'record_path:={record}'])
         team.wait_log('plant_simulator', 'realtime simulation', 60)
         time.sleep(skip)
         pids = {tag: proc.pid for tag, proc in team.procs.items()}
@@ -47,6 +72,7 @@ def run_once(n, duration, skip, executor, per_process):
         rss = {tag: rss_mb(pid) for tag, pid in pids.items()}
         team.procs['plant_simulator'].wait(30)
         data = json.loads(stats.read_text())
+        rms = final_rms(record, team.files)
     lat = [x for r in data['robots'] for x in data['latency_us'][r]]
     ticks = data['tick_period_us']
     per_node = per_process if per_process > 1 else 1
@@ -54,11 +80,15 @@ def run_once(n, duration, skip, executor, per_process):
     return {
         'followers': n, 'per_process': per_process, 'periods': data['periods'],
         'missed': sum(data['missed'].values()), 'missed_by_robot': data['missed'],
+        'missed_share': sum(data['missed'].values()) / max(1, n * data['periods']),
+        'final_5s_rms_m': {'median': float(np.median(rms)), 'max': float(np.max(rms)),
+                           'by_robot': dict(zip(team.robots, rms.tolist()))},
         'latency_us': {'p50': percentile(lat, 50), 'p99': percentile(lat, 99),
                        'max': max(lat), 'samples': len(lat)},
         'tick_period_us': {'p50': percentile(ticks, 50), 'p99': percentile(ticks, 99),
                            'max': max(ticks)},
         'cpu_percent': {'follower_process_median': statistics.median(follower_cpu),
+                        'per_follower': sum(follower_cpu) / n,
                         'follower_process_max': max(follower_cpu),
                         'per_follower_node': statistics.median(follower_cpu) / per_node,
                         'simulator': cpu['plant_simulator'], 'leader': cpu['virtual_leader'],
@@ -74,26 +104,33 @@ def main():
     parser.add_argument('--skip', type=float, default=3.0, help='s left out at the start')
     parser.add_argument('--executor', choices=('events', 'single'), default='events')
     parser.add_argument('--per-process', type=int, default=1,
-                        help='followers per process (> 1: follower_team); 0 = all in one')
+                        help='followers per process (> 1: follower_team); 0 = all in one; '
+                        '-1 = the bringup default (one follower_team process per core)')
+    parser.add_argument('--figure-eight', action='store_true',
+                        help="the grid team of config/team_32_figure_eight.yaml's kind")
     parser.add_argument('--json', help='write the figures to this file')
     args = parser.parse_args()
     facts = machine()
     print(f"{facts['date']}, nproc {facts['nproc']}, {facts['cpu']}, load {facts['loadavg']}, "
           f'executor {args.executor}, {args.duration} s measured after {args.skip} s')
-    print('\n| followers | per process | periods | missed | latency p50 / p99 / max (ms) '
-          '| tick p99 (ms) | CPU % per follower node | sim % | leader % | RSS MB follower '
-          'proc / sim |')
-    print('|---|---|---|---|---|---|---|---|---|---|')
+    print('\n| followers | per process | periods | missed (share) | latency p50 / p99 / max '
+          '(ms) | tick p99 (ms) | CPU % per follower | sim % | leader % | final-5-s rms '
+          'median / max (mm) | RSS MB follower proc / sim |')
+    print('|---|---|---|---|---|---|---|---|---|---|---|')
     out = []
     for n in (int(x) for x in args.followers.split(',')):
         per = args.per_process or n
-        r = run_once(n, args.duration, args.skip, args.executor, per)
+        if per < 0:
+            per = default_followers_per_process(n)
+        r = run_once(n, args.duration, args.skip, args.executor, per, args.figure_eight)
         out.append(r)
         lat, c, m = r['latency_us'], r['cpu_percent'], r['rss_mb']
-        print(f"| {n} | {per} | {r['periods']} | {r['missed']} | {lat['p50'] / 1e3:.2f} / "
-              f"{lat['p99'] / 1e3:.2f} / {lat['max'] / 1e3:.2f} "
-              f"| {r['tick_period_us']['p99'] / 1e3:.1f} | {c['per_follower_node']:.2f} "
+        rms = r['final_5s_rms_m']
+        print(f"| {n} | {per} | {r['periods']} | {r['missed']} ({100 * r['missed_share']:.2f} "
+              f"%) | {lat['p50'] / 1e3:.2f} / {lat['p99'] / 1e3:.2f} / {lat['max'] / 1e3:.2f} "
+              f"| {r['tick_period_us']['p99'] / 1e3:.1f} | {c['per_follower']:.2f} "
               f"| {c['simulator']:.1f} | {c['leader']:.1f} "
+              f"| {rms['median'] * 1e3:.1f} / {rms['max'] * 1e3:.1f} "
               f"| {m['follower_process_median']:.0f} / {m['simulator']:.0f} |", flush=True)
     if args.json:
         with open(args.json, 'w') as stream:

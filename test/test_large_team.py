@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 from ros_test_utils import CONFIG
+from wmr_formation_ros.bringup import team as team_module
 from wmr_formation_ros.bringup.run import prepare, RunOptions
 from wmr_formation_ros.bringup.team import (check_participants, default_followers_per_process,
                                             figure_eight_team, MAX_LOCAL_PARTICIPANTS,
@@ -39,18 +40,24 @@ def test_32_followers_fit_behind_the_leader_and_start_1_m_from_their_slots():
     assert math.isclose(poses[0, 2], math.pi / 4)
 
 
-@pytest.mark.parametrize('n, per', [(1, 1), (4, 1), (8, 1), (9, 5), (16, 8), (17, 6),
-                                    (32, 8), (64, 8)])
-def test_a_simulated_team_above_8_followers_runs_in_balanced_follower_team_groups(n, per):
-    assert default_followers_per_process(n) == per
-    assert default_followers_per_process(n, simulator=False) == 1
+@pytest.mark.parametrize('n, per', [(1, 1), (2, 1), (3, 2), (4, 2), (8, 4), (9, 5),
+                                    (32, 16), (64, 32)])
+def test_a_simulated_team_runs_in_one_follower_team_process_per_core(n, per):
+    assert default_followers_per_process(n, cores=2) == per
+    assert default_followers_per_process(n, simulator=False, cores=2) == 1
+    assert default_followers_per_process(n, cores=1) == n
+    assert default_followers_per_process(n, cores=64) == 1
 
 
-def test_the_run_groups_a_32_follower_team_into_4_processes_unless_told(tmp_path):
+def test_the_run_groups_a_32_follower_team_by_core_unless_told(tmp_path, monkeypatch):
+    monkeypatch.setattr(team_module.os, 'cpu_count', lambda: 2)
     team = prepare(RunOptions(str(TEAM_32), output_dir=tmp_path, duration=1.0))
     groups = [s for s in team.specs if s.executable == TEAM]
-    assert [len(s.arguments) for s in groups] == [8, 8, 8, 8]
-    assert len(team.specs) == 6   # simulator, leader, 4 follower_team
+    assert [len(s.arguments) for s in groups] == [16, 16]
+    assert len(team.specs) == 4   # simulator, leader, 2 follower_team
+    grouped = prepare(RunOptions(str(TEAM_32), output_dir=tmp_path, duration=1.0,
+                                 followers_per_process=8))
+    assert len(grouped.specs) == 6
     with pytest.raises(ParticipantLimit, match='35 DDS participants.*at most 32'):
         prepare(RunOptions(str(TEAM_32), output_dir=tmp_path, duration=1.0,
                            followers_per_process=1))

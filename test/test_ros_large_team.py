@@ -4,12 +4,13 @@ Issue #21 item 3: a large lockstep team completes, stops cleanly, and a stall en
 32 followers (``config/team_32_figure_eight.yaml``) over the whole ``wmr-formation run``:
 one process per follower put 35 DDS participants on this computer, and the two that got
 participant ids 32 and 33 never found the leader (34): rmw_fastrtps' localhost discovery
-announces to 32 participant ports only.  The default layout (four ``follower_team``
-processes of eight) keeps the team at 7 participants.  A follower that cannot answer
+announces to 32 participant ports only.  The default layout (one ``follower_team``
+process per core) keeps the team at a few participants.  A follower that cannot answer
 (its reference remapped away from the leader) ends the run after ``lockstep_give_up``
 with one line naming it and what it lacks.
 """
 
+import os
 import re
 import subprocess
 import sys
@@ -48,9 +49,9 @@ def test_32_followers_in_lockstep_complete_equal_offline_and_stop_without_force(
     assert 'stopping the team needed' not in text, text[-3000:]   # no SIGTERM, no SIGKILL
     log = (tmp_path / 'run' / 'logs' / 'plant_simulator.log').read_text()
     assert 'no voltages from' not in log, log[-3000:]             # every step answered
-    # the default layout: four follower_team processes of eight followers
+    # the default layout: one follower_team process per core
     teams = sorted(p.name for p in (tmp_path / 'run' / 'logs').glob('follower_team_*.log'))
-    assert teams == [f'follower_team_{k}.log' for k in (1, 2, 3, 4)], teams
+    assert teams == [f'follower_team_{k + 1}.log' for k in range(min(32, os.cpu_count()))]
     series = load_series(tmp_path / 'run')
     offline = simulate(Scenario.load(TEAM_32), 'proposed', duration=DURATION)
     assert series['pose'].shape == offline.series['pose'].shape == (200, 32, 3)

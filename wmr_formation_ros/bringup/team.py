@@ -39,6 +39,7 @@ scenario ``1``/``2``/``3``, a scenario name or a scenario parameter file, in the
 
 from dataclasses import dataclass, field
 import json
+import os
 
 from .processes import node_command, PACKAGE
 from ..core.config import scenario_files, WILDCARD
@@ -218,25 +219,28 @@ def replicated_file(config, n_robots, path, variant='default', extra=()):
 # but not by later ones, so e.g. a leader started last never reaches followers 32, 33
 # (measured, issue #21: those followers never get a reference and never answer)
 MAX_LOCAL_PARTICIPANTS = 32
-FOLLOWERS_PER_TEAM_PROCESS = 8   # a simulated team above this runs in follower_team groups
 
 
 class ParticipantLimit(ValueError):
     """A team layout with more DDS participants on this computer than discovery reaches."""
 
 
-def default_followers_per_process(n_followers, simulator=True):
+def default_followers_per_process(n_followers, simulator=True, cores=None):
     """
     Followers per process when not asked (issue #21).
 
-    Hardware: 1 (a follower runs on its robot's computer).  A simulated team of at most
-    :data:`FOLLOWERS_PER_TEAM_PROCESS` followers: 1 (one ``follower_controller`` each);
-    a larger one: balanced ``follower_team`` groups of at most that many.
+    Hardware: 1 (a follower runs on its robot's computer).  A simulated team: its
+    followers spread evenly over one ``follower_team`` process per core (``cores``,
+    default ``os.cpu_count()``), one ``follower_controller`` each when that is 1 per
+    process.  Measured in lockstep on this 2-core machine (BENCHMARKS.md, issue #21):
+    4 followers 4.4 ms per step in 2 x 2 against 7.0 in 4 x 1 and 6.5 in 1 x 4; 8
+    followers 8.5 ms in 2 x 4 against 14.6 in 8 x 1; 32 followers 28.0 ms in 2 x 16,
+    29.3 in 4 x 8 (35 processes cannot connect: :data:`MAX_LOCAL_PARTICIPANTS`).
     """
     n = int(n_followers)
-    if not simulator or n <= FOLLOWERS_PER_TEAM_PROCESS:
+    if not simulator or n <= 1:
         return 1
-    groups = -(-n // FOLLOWERS_PER_TEAM_PROCESS)
+    groups = max(1, min(n, int(cores or os.cpu_count() or 1)))
     return -(-n // groups)
 
 

@@ -388,8 +388,8 @@ def build_parser():
                    help="grow the team to N followers (copies of the scenario's, 2 m apart)")
     p.add_argument('--followers-per-process', type=positive_int, metavar='K',
                    help='host K follower nodes per follower_team process (1: one '
-                   'follower_controller process each; default 1 up to 8 simulated '
-                   'followers, else groups of at most 8)')
+                   'follower_controller process each; default: a simulated team in one '
+                   'follower_team process per core, hardware 1)')
     p.add_argument('--executor', choices=('events', 'single'),
                    help='rclpy executor of the nodes (default events; '
                    '$WMR_FORMATION_EXECUTOR)')

@@ -39,6 +39,7 @@ was published; plus the actual tick periods.  Counting starts ``stats_skip`` s
 after every robot answered once (discovery is over).
 """
 
+import math
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -117,6 +118,7 @@ class PlantSimulator(FormationNode):
         self.last_command_ns = [None] * n     # node clock of each robot's last valid command
         self.logs = [BurstLog(1.0) for _ in range(n)]
         self.braking = [False] * n
+        self.pose_msgs = [pose_to_msg((0.0, 0.0, 0.0), 0, self.frame) for _ in self.robots]
         self.pose_pubs = [
             self.create_publisher(PoseStamped, f'{r}/{contract.POSE.name}', qos.POSE)
             for r in self.robots]
@@ -177,7 +179,8 @@ class PlantSimulator(FormationNode):
     def _on_voltages(self, i, msg):
         try:
             self.u_hold[i] = clamp_voltages(msg_to_voltages(msg), self.limit)
-            self.last_command_ns[i] = self.get_clock().now().nanoseconds
+            if self.stepper is None:   # the command time-out of real time (not lockstep)
+                self.last_command_ns[i] = self.get_clock().now().nanoseconds
             self.braking[i] = False
             self.logs[i].accept()
             if self.stats is not None:
@@ -197,6 +200,22 @@ class PlantSimulator(FormationNode):
         self.recorder.add_reference(stamp, ref)
 
     # -- publishing ---------------------------------------------------------
+    def _pose_msg(self, i, pose, stamp_ns):
+        """
+        Return robot ``i``'s own ``PoseStamped``, set to ``pose`` at ``stamp_ns``.
+
+        :func:`..ros.conversions.pose_to_msg` without building a message per pose
+        (``publish`` serializes at once, so the message is reused; issue #21).
+        """
+        msg = self.pose_msgs[i]
+        stamp = msg.header.stamp
+        stamp.sec, stamp.nanosec = divmod(int(stamp_ns), 1_000_000_000)
+        position, orientation = msg.pose.position, msg.pose.orientation
+        position.x, position.y = float(pose[0]), float(pose[1])
+        half = 0.5 * float(pose[2])   # yaw about z: (0, 0, sin, cos) of the half angle
+        orientation.z, orientation.w = math.sin(half), math.cos(half)
+        return msg
+
     def _publish(self, stamp_ns):
         """Measure and publish every robot's pose and ground truth; return measured."""
         measured = self.world.measure()
@@ -205,7 +224,7 @@ class PlantSimulator(FormationNode):
         for i, robot in enumerate(self.robots):
             if stats is not None:
                 stats.published(i)
-            self.pose_pubs[i].publish(pose_to_msg(measured[i], stamp_ns, self.frame))
+            self.pose_pubs[i].publish(self._pose_msg(i, measured[i], stamp_ns))
             if self.truth_pubs[i].get_subscription_count():   # skip the work if unread
                 self.truth_pubs[i].publish(odometry_msg(p[i], v[i], stamp_ns, self.frame,
                                                         f'{robot}/base_link'))
