@@ -228,3 +228,26 @@ def test_a_team_stop_release_while_armed_sends_no_zero_voltages():
     assert sup.armed and not sup.team_stop(False) and sup.armed
     assert sup.team_stop(True) and not sup.armed
     assert not sup.team_stop(True)   # already stopped: nothing new to send
+
+
+def test_the_safety_and_neighbour_keys_are_documented_and_reported():
+    from pathlib import Path
+    from wmr_formation_ros.interface.diagnostics import (NEIGHBOUR_KEYS, neighbour_pairs,
+                                                         SAFETY_KEYS, SafetyReport)
+    doc = (Path(__file__).resolve().parents[1] / 'docs' / 'diagnostics.md').read_text()
+    assert [k for k in SAFETY_KEYS + NEIGHBOUR_KEYS if f'`{k}`' not in doc] == []
+    report = SafetyReport()
+    assert report.pairs(False) == (('safety', 'off'),)
+    assert report.pairs(True) == (('safety', 'idle'),)
+    report.add('filtered', 0.25, np.inf, 1.5)
+    report.add('braking', 0.5, 2.0, 3.0)
+    pairs = dict(report.pairs(True))
+    assert tuple(pairs) == SAFETY_KEYS
+    assert pairs['safety'] == 'braking' and pairs['safety_min_margin_m'] == '0.25'
+    assert (pairs['safety_filtered_steps'], pairs['safety_braking_steps']) == ('2', '1')
+    nb = neighbours()
+    nb.on_pose('follower_2', T0, 'odom', NEAR, T0, T0)
+    pairs = dict(neighbour_pairs(nb.summary(T0), nb.counts))
+    assert tuple(pairs) == NEIGHBOUR_KEYS
+    assert pairs['neighbours'] == 'follower_2:waiting follower_3:waiting'
+    assert pairs['neighbour_poses_rejected'] == '1'

@@ -186,3 +186,56 @@ def read_state_records(directory, robots):
         if path.exists():
             out[robot] = np.load(path).reshape(-1, SIZE)
     return out
+
+
+# the follower's safety filter and neighbours (issue #22), after the keys above
+SAFETY_KEYS = ('safety', 'safety_margin_m', 'safety_wall_margin_m', 'safety_du_v',
+               'safety_min_margin_m', 'safety_filtered_steps', 'safety_braking_steps')
+NEIGHBOUR_KEYS = ('neighbours', 'neighbour_poses_rejected', 'neighbour_poses_repeated',
+                  'neighbour_poses_out_of_order', 'neighbours_stale')
+
+
+class SafetyReport:
+    """Summarise the safety filter's steps for a follower's /diagnostics (:data:`SAFETY_KEYS`)."""
+
+    def __init__(self):
+        self.last = None          # (status, margin, wall margin, |du|) of the newest step
+        self.filtered = 0         # steps the filter changed the voltages
+        self.braking = 0          # steps it braked (no feasible correction)
+        self.min_margin = np.inf  # m, smallest |c_i - c_j| - (D + 2 l) seen
+
+    def add(self, status, margin, wall_margin, du):
+        """
+        Take one step: ``status`` (``core.safety.STATUS_NAMES``), margins (m), ``|du|`` (V).
+
+        ``inactive``: the law's voltages passed unchanged; ``braking``: no correction
+        was feasible.
+        """
+        self.last = (str(status), float(margin), float(wall_margin), float(du))
+        self.filtered += status != 'inactive'
+        self.braking += status == 'braking'
+        self.min_margin = min(self.min_margin, float(margin))
+
+    def pairs(self, enabled):
+        """Return the ``(key, text)`` pairs of the diagnostics."""
+        if not enabled:
+            return (('safety', 'off'),)
+        if self.last is None:
+            return (('safety', 'idle'),)
+        status, margin, wall, du = self.last
+        values = (status, f'{margin:.4g}', f'{wall:.4g}', f'{du:.4g}', f'{self.min_margin:.4g}',
+                  str(self.filtered), str(self.braking))
+        return tuple(zip(SAFETY_KEYS, values))
+
+
+def neighbour_pairs(summary, counts):
+    """
+    Return the :data:`NEIGHBOUR_KEYS` pairs of a follower's neighbours.
+
+    ``summary`` is ``{name: state}`` (``ok``, ``waiting``, ``rejected``, ``stale``),
+    ``counts`` the rejected/dropped/stale counters
+    (:class:`~wmr_formation_ros.supervision.neighbours.Neighbours`).
+    """
+    values = (' '.join(f'{name}:{state}' for name, state in summary.items()),
+              counts['rejected'], counts['repeated'], counts['out_of_order'], counts['stale'])
+    return tuple((key, str(value)) for key, value in zip(NEIGHBOUR_KEYS, values))

@@ -53,8 +53,9 @@ from ..core.formation_schedule import ScheduledChanges
 from ..core.safety import SafetyFilter, SafetyOptions, STATUS_NAMES
 from ..core.timing import to_ns, to_s
 from ..interface import contract
-from ..interface.diagnostics import (failsafe_state, INDEX, pack_state, status_name, unpack_state,
-                                     WARN, write_state_record)
+from ..interface.diagnostics import (failsafe_state, INDEX, neighbour_pairs, pack_state,
+                                     SafetyReport, status_name, unpack_state, WARN,
+                                     write_state_record)
 from ..ros import qos
 from ..ros.conversions import (diagnostic_msg, msg_to_pose, msg_to_reference, pose_message,
                                reference_leader_ns, time_to_ns, voltages_to_joint_state,
@@ -399,14 +400,15 @@ class FollowerController(FormationNode):
     def _filter(self, d):
         """Run the safety filter on the step just computed; return the filtered voltages."""
         c = self.controller
-        if self.safety_filter is None or self.safety_filter[0] is not c.table:
+        if self.safety_filter is None or self.safety_filter[0] is not c:
             count = len(self.neighbours) if self.neighbours is not None else 0
-            self.safety_filter = (c.table, SafetyFilter(self.safety, c.table, count))
+            self.safety_filter = (c, SafetyFilter(self.safety, c, count))
             self._neighbour_rows = np.full((1, count, 4), np.nan)
         if d.neighbours is not None:
             self._neighbour_rows[0] = d.neighbours
-        info = self.safety_filter[1].apply(c.inputs, c.outputs, self._neighbour_rows)
-        self.safety_report.add(info[0])
+        info = self.safety_filter[1].apply(c.inputs, c.outputs, self._neighbour_rows)[0]
+        self.safety_report.add(STATUS_NAMES[int(info[K.I_STATUS])], info[K.I_MARGIN],
+                               info[K.I_WALL_MARGIN], info[K.I_DU])
         return c.outputs[0, K.O_U:K.O_U + 2].copy()
 
     # -- outputs ------------------------------------------------------------
@@ -449,13 +451,8 @@ class FollowerController(FormationNode):
         ages = self.ages.summary(now)
         safety = self.safety_report.pairs(self.safety.enabled)
         if self.neighbours is not None:
-            n = self.neighbours
-            safety += (('neighbours', ' '.join(f'{k}:{v}' for k, v in n.summary(
-                        self.sup.prev_stamp).items())),
-                       ('neighbour_poses_rejected', str(n.counts['rejected'])),
-                       ('neighbour_poses_repeated', str(n.counts['repeated'])),
-                       ('neighbour_poses_out_of_order', str(n.counts['out_of_order'])),
-                       ('neighbours_stale', str(n.counts['stale'])))
+            safety += neighbour_pairs(self.neighbours.summary(self.sup.prev_stamp),
+                                      self.neighbours.counts)
         msg = diagnostic_msg(
             now, status_name(self.robot), self.robot, level, message, mode.value,
             self.last_values if mode.reports_values else {},
@@ -485,41 +482,6 @@ class FollowerController(FormationNode):
             else:
                 self.get_logger().info(f'{len(self.state_rows)} controller states written '
                                        f'to {path}')
-
-
-class SafetyReport:
-    """Summarise the safety filter's steps for the follower's /diagnostics (diagnostics.md)."""
-
-    def __init__(self):
-        self.last = None          # the newest step's kernel info row
-        self.steps = 0            # filtered steps
-        self.filtered = 0         # steps the filter changed the voltages
-        self.braking = 0          # steps it braked (no feasible correction)
-        self.min_margin = np.inf  # m, smallest |c_i - c_j| - (D + 2 l) seen
-
-    def add(self, info):
-        """Take one step's info row (``kernel.I_*``)."""
-        self.last = np.array(info)
-        self.steps += 1
-        status = int(info[K.I_STATUS])
-        self.filtered += status != K.SAFETY_INACTIVE
-        self.braking += status == K.SAFETY_BRAKING
-        self.min_margin = min(self.min_margin, float(info[K.I_MARGIN]))
-
-    def pairs(self, enabled):
-        """Return the ``(key, text)`` pairs of the diagnostics."""
-        if not enabled:
-            return (('safety', 'off'),)
-        last = self.last
-        if last is None:
-            return (('safety', 'idle'),)
-        return (('safety', STATUS_NAMES[int(last[K.I_STATUS])]),
-                ('safety_margin_m', f'{last[K.I_MARGIN]:.4g}'),
-                ('safety_wall_margin_m', f'{last[K.I_WALL_MARGIN]:.4g}'),
-                ('safety_du_v', f'{last[K.I_DU]:.4g}'),
-                ('safety_min_margin_m', f'{self.min_margin:.4g}'),
-                ('safety_filtered_steps', str(self.filtered)),
-                ('safety_braking_steps', str(self.braking)))
 
 
 def main(args=None):

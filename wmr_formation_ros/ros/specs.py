@@ -116,11 +116,16 @@ _SAFETY_TEXTS = {   # core.safety validates the values (the error names the para
     'safety.tracker_beta': 'beta gain of the tracker of each neighbour (0, 2]',
     'safety.range': 'm: neighbours farther than this are ignored; an unknown (stale or '
                     'rejected) neighbour within it makes the follower fail safe',
+    'safety.sidestep': '>= 0: right-hand tie-break of the filter (a head-on pair turns '
+                       'aside instead of stopping); 0 = none',
+    'safety.hold_adaptation': 'pause the adaptive laws in the period after one whose command '
+                              'the filter changed (anti-windup)',
 }
 _SAFETY_BOUNDS = {'safety.min_distance': (0.0, 100.0), 'safety.lookahead': (0.0, 10.0),
                   'safety.rate': (0.0, 100.0), 'safety.share': (0.0, 1.0),
                   'safety.wall_distance': (0.0, 100.0), 'safety.tracker_alpha': (0.0, 1.0),
-                  'safety.tracker_beta': (0.0, 2.0), 'safety.range': (0.0, 1.0e6)}
+                  'safety.tracker_beta': (0.0, 2.0), 'safety.range': (0.0, 1.0e6),
+                  'safety.sidestep': (0.0, 10.0)}
 
 
 def safety_specs():
@@ -132,7 +137,8 @@ def safety_specs():
     specs = {}
     for name, default in SAFETY_DEFAULTS.items():
         ptype = B if isinstance(default, bool) else (DA if isinstance(default, list) else D)
-        specs[name] = Spec(_SAFETY_TEXTS[name], ptype=ptype, default=default, read_only=True,
+        text = _SAFETY_TEXTS.get(name, f'{name} of the safety filter (core.safety)')
+        specs[name] = Spec(text, ptype=ptype, default=default, read_only=True,
                            bounds=_SAFETY_BOUNDS.get(name))
     specs['safety.neighbours'] = Spec(
         "the robots (namespaces) whose contract poses this follower's filter hears (its own "
