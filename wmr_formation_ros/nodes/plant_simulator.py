@@ -60,7 +60,7 @@ from ..interface.diagnostics import ERROR
 from ..interface.record import Recorder
 from ..ros import qos
 from ..ros.conversions import (clock_msg, msg_to_reference, msg_to_voltages, odometry_msg,
-                               pose_to_msg)
+                               pose_to_msg, reference_leader_ns)
 from ..ros.graph_report import QoSReports, status_array
 from ..ros.parameters import ParameterSet, Spec
 from ..ros.runtime import FormationNode, main_for
@@ -197,7 +197,7 @@ class PlantSimulator(FormationNode):
             stamp, _frame, ref = msg_to_reference(msg)
         except ValueError:
             return
-        self.recorder.add_reference(stamp, ref)
+        self.recorder.add_reference(stamp, ref, reference_leader_ns(msg))   # its leader time
 
     # -- publishing ---------------------------------------------------------
     def _pose_msg(self, i, pose, stamp_ns):
