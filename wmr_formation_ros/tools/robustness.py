@@ -16,9 +16,10 @@ m inside its walls, robots at least ``separation`` m apart, headings within
 offsets until the robots start that far apart;
 ``formation_swaps: {count, window: [t0, t1], transition_time}`` swaps the slots of
 ``count`` random pairs of followers at random times in the window (the followers'
-``formation.changes.*``); ``safety`` sets ``safety.*`` of every follower (e.g.
-``{enabled: true, min_distance: 0.4}``); ``recovery_time`` (s) is the time within
-which a run must be back within 2 cm after the start and after every change.  Every
+``formation.changes.*``, replacing the scenario's own); ``safety`` sets ``safety.*`` of
+every follower (e.g. ``{enabled: true, min_distance: 0.4}``); ``recovery_time`` (s) is
+the time within which a run must be back within 2 cm after the start and after every
+change.  Every
 run reports ``min_pair_distance`` (m, the closest two robots came), ``collided``
 (below ``safety.min_distance``), ``max_recovery_s`` and ``recovered``.
 
@@ -40,6 +41,7 @@ import yaml
 
 from ..core import batch
 from ..core.config import resolve_config, scenario_files, WILDCARD
+from ..core.formation_schedule import CHANGE_KEYS
 from ..core.lab import lab_version
 from ..core.perturb import perturbed_plant, PLANT_FACTORS
 from ..core.safety import SafetyOptions
@@ -190,7 +192,11 @@ def _arena_poses(rng, spec, scenario, tries=10000):
 
 
 def _swap_changes(views, swaps, transition_time):
-    """Write the swaps ``(t, i, j)`` into the followers' ``formation.changes.*``."""
+    """Write the swaps ``(t, i, j)`` into the followers' ``formation.changes.*`` (theirs only)."""
+    if swaps:   # the study's swaps replace the scenario's own changes
+        for view in views:
+            for key in CHANGE_KEYS:
+                view.pop(key, None)
     slots = [(float(v['formation.rho']), float(v['formation.theta'])) for v in views]
     changes = [[] for _ in views]
     for t, i, j in swaps:
