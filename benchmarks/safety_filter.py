@@ -46,7 +46,7 @@ def step_costs(calls, seed=1):
     view = sc.follower_params(sc.robots[0])
     ctrl = build_controller(view, [1.5], [-0.785], 'proposed')
     gains = np.ascontiguousarray(ctrl.table)
-    table = np.ascontiguousarray(SafetyOptions.from_params(view).row()[None])
+    table = np.ascontiguousarray(SafetyOptions.from_params(view).row(ctrl.nominal)[None])
     rng = np.random.default_rng(seed)
     inp = np.zeros((1, K.N_IN))
     out = np.zeros((1, K.N_OUT))
@@ -79,7 +79,7 @@ def step_costs(calls, seed=1):
         t3 = clock()
         nb[0] = trk
         t4 = clock()
-        K.safety_step(inp, out, gains, table, nb, count, info)
+        K.safety_step(inp, out, gains, table, nb, count, info, state)
         t5 = clock()
         if k >= 200:   # warm caches and branch predictors first
             t_control.append(t1 - t0)

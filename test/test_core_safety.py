@@ -18,7 +18,8 @@ from wmr_formation_ros.core import kernel as K
 from wmr_formation_ros.core.controllers import build_controller
 from wmr_formation_ros.core.model import RobotParameters
 from wmr_formation_ros.core.plant import PlantOptions, TeamPlant
-from wmr_formation_ros.core.safety import DEFAULTS, NeighbourTracks, SafetyFilter, SafetyOptions
+from wmr_formation_ros.core.safety import (DEFAULTS, drift_row, NeighbourTracks, SafetyFilter,
+                                           SafetyOptions)
 from wmr_formation_ros.core.simulation import Scenario
 
 
@@ -80,7 +81,7 @@ def test_far_neighbour_leaves_the_command_bit_for_bit(params):
     """A neighbour at rest 4 m behind: the barrier row holds and u is not touched."""
     ctrl, inp, out = _one_robot(params, (0.0, 0.0, 0.0), (0.5, 0.0))
     before = out.copy()
-    f = SafetyFilter(_options(), ctrl.table, 1)
+    f = SafetyFilter(_options(), ctrl, 1)
     info = f.apply(inp, out, np.array([[[-4.0, 0.0, 0.0, 0.0]]]))
     assert info[0, K.I_STATUS] == K.SAFETY_INACTIVE
     assert np.array_equal(out, before)
@@ -91,16 +92,17 @@ def test_head_on_neighbour_is_braked_for_within_the_voltage_limit(params):
     """Driving at 1 m/s at a neighbour 0.9 m ahead: the row is met, |u| <= limit."""
     ctrl, inp, out = _one_robot(params, (0.0, 0.0, 0.0), (1.0, 0.0), u=(10.0, 10.0))
     opts = _options()
-    f = SafetyFilter(opts, ctrl.table, 1)
+    f = SafetyFilter(opts, ctrl, 1)
     nb = np.array([[[1.0, 0.0, 0.0, 0.0]]])
     info = f.apply(inp, out, nb)
     lim = ctrl.table[0, K.G_VLIM]
     assert np.all(np.abs(out[0, K.O_U:K.O_U + 2]) <= lim)
-    assert out[0, K.O_U] < 10.0 and out[0, K.O_U + 1] < 10.0   # both wheels brake
-    # the filtered command meets the barrier row
+    assert out[0, K.O_U] + out[0, K.O_U + 1] < 20.0   # less forward drive (it may turn)
+    # the filtered command meets the barrier row, with the follower's model of v_dot
     if info[0, K.I_STATUS] == K.SAFETY_FILTERED:
         ig = ctrl.table[0, K.G_IG00:K.G_IG11 + 1].reshape(2, 2)
-        vdot = np.linalg.solve(ig, out[0, K.O_U:K.O_U + 2])
+        emf1 = drift_row(ctrl.nominal)[0]
+        vdot = np.linalg.solve(ig, out[0, K.O_U:K.O_U + 2]) - [emf1 * 1.0, 0.0]
         a_x = vdot[0]            # heading 0, v2 = 0: c_ddot = (v1_dot, l v2_dot)
         k = -1.0                 # unit normal from c_j = (1, 0) to c_i = (0.1, 0)
         h = 0.9 - (0.5 + 0.2)    # |c_i - c_j| - (D + 2 l)
@@ -113,7 +115,7 @@ def test_head_on_neighbour_is_braked_for_within_the_voltage_limit(params):
 def test_walls_push_back(params):
     """Heading at x_max at 1 m/s, 0.6 m from it: the filter brakes (wall row)."""
     ctrl, inp, out = _one_robot(params, (4.4, 0.0, 0.0), (1.0, 0.0), u=(10.0, 10.0))
-    f = SafetyFilter(_options(arena=[-5.0, 5.0, -5.0, 5.0]), ctrl.table, 0)
+    f = SafetyFilter(_options(arena=[-5.0, 5.0, -5.0, 5.0]), ctrl, 0)
     info = f.apply(inp, out, np.zeros((1, 0, 4)))
     assert info[0, K.I_STATUS] != K.SAFETY_INACTIVE
     assert info[0, K.I_WALL_MARGIN] == pytest.approx(5.0 - 4.5 - 0.35)
@@ -150,7 +152,7 @@ def _two_robots_to_one_point(params, enabled, seconds=12.0):
     plant = TeamPlant(RobotParameters.from_params(sim), PlantOptions.from_params(sim),
                       np.array([[0.0, 1.5, -0.6], [0.0, -1.5, 0.6]]), 24.0)
     opts = _options(enabled=enabled)
-    filt = SafetyFilter(opts, ctrl.table, 1)
+    filt = SafetyFilter(opts, ctrl, 1)
     tracks = [NeighbourTracks(1, opts), NeighbourTracks(1, opts)]
     nb = np.zeros((2, 1, 4))
     z_d = np.array([3.0, 0.0])
@@ -181,3 +183,40 @@ def test_closed_loop_keeps_two_robots_apart(params):
     assert closest_off < 0.5 - 0.2              # the law alone drives them together (0.22 m)
     assert closest_on >= 0.5 - 0.01             # safety.min_distance, 1 cm of discretization
     assert peak_u <= lim
+
+
+def test_tie_break_turns_right_and_never_loosens_the_row(params):
+    """Head-on: with sidestep the filter turns the robot (to its right), without it not."""
+    turns = {}
+    for sidestep in (0.0, 1.0):
+        ctrl, inp, out = _one_robot(params, (0.0, 0.0, 0.0), (1.0, 0.0), u=(10.0, 10.0))
+        f = SafetyFilter(_options(sidestep=sidestep), ctrl, 1)
+        info = f.apply(inp, out, np.array([[[1.0, 0.0, 0.0, 0.0]]]))
+        assert info[0, K.I_STATUS] == K.SAFETY_FILTERED
+        turns[sidestep] = out[0, K.O_U] - out[0, K.O_U + 1]   # right minus left wheel
+    assert abs(turns[0.0]) < 1e-9           # symmetric: no preference, no turn
+    assert turns[1.0] < -1.0                # left wheel faster: a turn to the right
+
+
+def test_adaptation_pauses_after_a_filtered_period(params):
+    """After a period the filter changed, the next control step leaves the weights alone."""
+    ctrl = build_controller(params, [1.0], [0.0])
+    filt = SafetyFilter(_options(), ctrl, 1)
+    pose = np.array([[0.0, 0.0, 0.0]])
+    z_d = np.array([3.0, 0.0])
+    blocking = np.array([[[0.45, 0.0, 0.0, 0.0]]])     # a neighbour right in front
+    free = np.array([[[-9.0, 0.0, 0.0, 0.0]]])
+    for k in range(3):   # warm up with the neighbour far behind
+        ctrl._input(pose, z_d, np.zeros(2), np.zeros(2), 0.02 if k else 0.0)
+        ctrl.compute()
+        filt.apply(ctrl.inputs, ctrl.outputs, free)
+    w_before = ctrl.w.copy()
+    ctrl._input(pose, z_d, np.zeros(2), np.zeros(2), 0.02)
+    ctrl.compute()
+    assert not np.array_equal(ctrl.w, w_before)        # the law adapts while unfiltered
+    info = filt.apply(ctrl.inputs, ctrl.outputs, blocking)
+    assert info[0, K.I_STATUS] != K.SAFETY_INACTIVE
+    w_held = ctrl.w.copy()
+    ctrl._input(pose, z_d, np.zeros(2), np.zeros(2), 0.02)
+    ctrl.compute()
+    assert np.array_equal(ctrl.w, w_held)              # held in the period after

@@ -31,8 +31,8 @@ SIGNATURES = {
     'plant_advance': [A2, A2, A2, A2, 'f8', 'i8', 'f8', 'b1'],
     # c, p0, u0, u1, nsteps, dts, rk4, out
     'leader_trajectory': [A2, A2, 'f8', 'f8', I1, A1, 'b1', A2],
-    # inp, out, gains, safety, nb, n_nb, info
-    'safety_step': [A2, A2, A2, A2, A3, I1, A2],
+    # inp, out, gains, safety, nb, n_nb, info, state
+    'safety_step': [A2, A2, A2, A2, A3, I1, A2, A2],
     # k0, k1, period, plant_nsteps, plant_dt, rk4, t_plant, world, ref, noise,
     # noise_scale, delay, drop, gains, form, centers, inv_width, mode, coeffs,
     # p, v, u_hold, dt_acc, hist, state, flags, w, inp, out, windows, acc, record,

@@ -254,7 +254,8 @@ def _member_arrays(member, period_ns, steps):
         form = np.stack([sample_formation(float(view['formation.rho']),
                                           float(view['formation.theta']), c, times)
                          for view, c in zip(views, changes)], axis=1)
-    safety = np.array([SafetyOptions.from_params(view).row() for view in views])
+    safety = np.array([SafetyOptions.from_params(view).row(RobotParameters.from_params(view))
+                       for view in views])
     return ctrls, plant_opts, coeffs, sensor, scale, ref, full, form, safety
 
 

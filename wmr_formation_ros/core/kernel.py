@@ -63,15 +63,17 @@ INPUT_DIMENSIONS = {INPUT_PAPER: 5, INPUT_BODY: 2}
 # ---- packed per-robot arrays of the control step ------------------------------------------
 N_IN = 10      # pose (3), reference (6), dt
 N_FORM = 6     # rho, theta, rho_dot, theta_dot, rho_ddot, theta_ddot
-S_PI1, S_PI2, S_HEADING, S_ALPHA = 0, 2, 4, 5
-N_STATE = 7    # pi_1 (2), pi_2 (2), unwrapped heading, alpha_M_hat (2)
+S_PI1, S_PI2, S_HEADING, S_ALPHA, S_HOLD = 0, 2, 4, 5, 7
+N_STATE = 8    # pi_1 (2), pi_2 (2), unwrapped heading, alpha_M_hat (2), adaptation held (0/1)
 O_U, O_UCMD, O_Z, O_E, O_ZDOT_HAT, O_V_HAT, O_SIGNAL, O_WNORM, O_VDOT = range(0, 18, 2)
 N_OUT = 18     # O_VDOT: the law's intended v_dot (what the safety filter starts from)
 
 # ---- safety filter options (one row per robot) and its per-robot report ---------------------
+# SAFE_EMF1/2, SAFE_COR1/2: the follower's model of v_dot = A u + f(v) (core.safety.drift_row)
 (SAFE_ENABLED, SAFE_MIN_DISTANCE, SAFE_LOOKAHEAD, SAFE_RATE, SAFE_SHARE, SAFE_WALL, SAFE_X_MIN,
- SAFE_X_MAX, SAFE_Y_MIN, SAFE_Y_MAX, SAFE_ALPHA, SAFE_BETA, SAFE_RANGE) = range(13)
-N_SAFETY = 13
+ SAFE_X_MAX, SAFE_Y_MIN, SAFE_Y_MAX, SAFE_ALPHA, SAFE_BETA, SAFE_RANGE, SAFE_SIDESTEP,
+ SAFE_EMF1, SAFE_EMF2, SAFE_COR1, SAFE_COR2, SAFE_HOLD_ADAPTATION) = range(19)
+N_SAFETY = 19
 (I_STATUS, I_MARGIN, I_WALL_MARGIN, I_DU, I_ACTIVE) = range(5)
 N_INFO = 5
 SAFETY_INACTIVE, SAFETY_FILTERED, SAFETY_NO_VOLTAGE_ROWS, SAFETY_BRAKING = range(4)
@@ -183,7 +185,7 @@ def control_robot(i, inp, gains, form, centers, inv_width, mode, state, flags, w
     robot's previous step, 0 on the first); ``form`` (N, ``N_FORM``) = ``rho``,
     ``theta`` and the formation-vector rates ``(rho_dot, theta_dot, rho_ddot,
     theta_ddot)``; ``state`` (N, ``N_STATE``) = observer ``pi_1``, ``pi_2``, unwrapped
-    heading, ``alpha_M_hat``; ``flags`` (N, 2) = observer initialized, heading known;
+    heading, ``alpha_M_hat``, adaptation held (set by :func:`safety_robot`); ``flags`` (N, 2) = observer initialized, heading known;
     ``w`` (N, 2, l) weights; ``out`` (N, ``N_OUT``) = ``u``, ``u_commanded``, ``z``,
     ``e``, ``z_dot_hat``, ``v_hat``, error signal, weight norms (pairs).  A robot whose
     pose or reference is not finite gets zero voltages (other outputs NaN) and keeps
@@ -338,8 +340,10 @@ def control_robot(i, inp, gains, form, centers, inv_width, mode, state, flags, w
         ig_det = g[G_IG00] * g[G_IG11] - g[G_IG01] * g[G_IG10]
         vd0 = (g[G_IG11] * c0 - g[G_IG01] * c1) / ig_det
         vd1 = (-g[G_IG10] * c0 + g[G_IG00] * c1) / ig_det
-    # adaptive laws (31)-(32), forward Euler over the real step
-    if step > 0.0:
+    # adaptive laws (31)-(32), forward Euler over the real step; held (S_HOLD) in a period
+    # after one whose command the safety filter changed: the law must not integrate the
+    # error the filter makes (anti-windup, docs/paper_notes.md "Safety filter")
+    if step > 0.0 and state[i, S_HOLD] == 0.0:
         if rotate:
             a_s0 = c_phi * s0 + s_phi * s1
             a_s1 = -s_phi * s0 + c_phi * s1
@@ -455,7 +459,7 @@ def solve_qp2(G, hv, m, da):
 
 
 @_njit()
-def safety_robot(i, inp, out, gains, safety, nb, n_nb, info):
+def safety_robot(i, inp, out, gains, safety, nb, n_nb, info, state):
     """
     Filter robot ``i``'s voltages so that it keeps apart from its neighbours and the walls.
 
@@ -464,18 +468,24 @@ def safety_robot(i, inp, out, gains, safety, nb, n_nb, info):
     ``h = |c_i - c_j| - (D + 2 l)`` per neighbour ``nb[i, j] = (c_j, c_dot_j)``
     (``j < n_nb[i]``, tracked by :func:`track_neighbour`; farther than the range, or
     not finite: ignored) and ``h`` = the distance to each finite wall minus its
-    margin.  ``c_ddot = L v_dot + d_c`` is affine in the voltages
-    (``v_dot = A u``, ``A = IG^{-1}``), so each row is linear in the voltage change
-    ``du``; the QP ``min |du|^2`` over the barrier rows and the voltage limit
-    (``|u + du| <= u_limit``) is solved exactly by :func:`solve_qp2`.  ``inp`` and
-    ``out`` are :func:`control_robot`'s rows (the measured pose; ``u`` clamped,
-    ``u_cmd``, ``v_hat``, the intended ``v_dot``); the filtered voltages overwrite
-    ``out[i, O_U:O_U + 2]``.  When the command satisfies every barrier row it is
-    left bit for bit.  Infeasible: the voltage rows are dropped (the clamp applies
-    after); still infeasible: brake (``c_ddot = -2 lam c_dot``), then clamp.
-    ``info[i]`` = status (``SAFETY_*``), smallest ``|c_i - c_j| - (D + 2 l)``,
-    smallest wall margin (both ``inf`` when none), ``|du|`` (V) and the number of
-    active rows.
+    margin.  ``c_ddot = L v_dot + d_c`` with the follower's model
+    ``v_dot = A u + f(v)`` (``A = IG^{-1}``; ``f``: back-EMF and the ``m_c d``
+    terms of (6), columns ``SAFE_EMF*``/``SAFE_COR*``) is affine in the voltages, so
+    each row is linear in the voltage change ``du``; the QP ``min |du - b|^2`` over
+    the barrier rows and the voltage limit (``|u + du| <= u_limit``) is solved
+    exactly by :func:`solve_qp2`.  ``b`` is the right-hand tie-break: for every
+    violated neighbour row, the voltage change that turns that much of the blocked
+    acceleration into one to the right of the approach (``SAFE_SIDESTEP`` times it;
+    0 = none); it only moves the objective, never a constraint.  ``inp`` and
+    ``out`` are :func:`control_robot`'s rows (the measured pose, ``u`` clamped,
+    ``v_hat``); the filtered voltages overwrite ``out[i, O_U:O_U + 2]``.  When the
+    command satisfies every barrier row it is left bit for bit.  Infeasible: the
+    voltage rows are dropped (the clamp applies after); still infeasible: brake
+    (``c_ddot = -2 lam c_dot``), then clamp.  ``state[i, S_HOLD]`` is set when the
+    command was changed and ``SAFE_HOLD_ADAPTATION`` is on (the next period's
+    adaptive laws pause, :func:`control_robot`).  ``info[i]`` = status
+    (``SAFETY_*``), smallest ``|c_i - c_j| - (D + 2 l)``, smallest wall margin (both
+    ``inf`` when none), ``|du|`` (V) and the number of active rows.
     """
     s = safety[i]
     info[i, I_STATUS] = SAFETY_INACTIVE
@@ -483,6 +493,7 @@ def safety_robot(i, inp, out, gains, safety, nb, n_nb, info):
     info[i, I_WALL_MARGIN] = math.inf
     info[i, I_DU] = 0.0
     info[i, I_ACTIVE] = 0.0
+    state[i, S_HOLD] = 0.0
     if s[SAFE_ENABLED] == 0.0:
         return
     g = gains[i]
@@ -497,15 +508,9 @@ def safety_robot(i, inp, out, gains, safety, nb, n_nb, info):
     ig00, ig01, ig10, ig11 = g[G_IG00], g[G_IG01], g[G_IG10], g[G_IG11]
     det = ig00 * ig11 - ig01 * ig10
     a00, a01, a10, a11 = ig11 / det, -ig01 / det, -ig10 / det, ig00 / det    # A = IG^{-1}
-    # v_dot the clamped command produces: intended v_dot + A (u - u_cmd)
-    uc0, uc1 = out[i, O_UCMD], out[i, O_UCMD + 1]
-    vd0, vd1 = out[i, O_VDOT], out[i, O_VDOT + 1]
-    if math.isfinite(uc0) and math.isfinite(uc1) and math.isfinite(vd0) and math.isfinite(vd1):
-        e0, e1 = u0 - uc0, u1 - uc1
-    else:
-        vd0, vd1, e0, e1 = 0.0, 0.0, u0, u1
-    vd0 += a00 * e0 + a01 * e1
-    vd1 += a10 * e0 + a11 * e1
+    # the model's v_dot under the clamped command: A u + f(v), f = back-EMF and (6)'s m_c d
+    vd0 = a00 * u0 + a01 * u1 - s[SAFE_EMF1] * w0 - s[SAFE_COR1] * w1 * w1
+    vd1 = a10 * u0 + a11 * u1 - s[SAFE_EMF2] * w1 + s[SAFE_COR2] * w0 * w1
     c0, c1 = x + ell * cph, y + ell * sph
     cd0 = cph * w0 - ell * sph * w1                     # c_dot = L v
     cd1 = sph * w0 + ell * cph * w1
@@ -516,11 +521,13 @@ def safety_robot(i, inp, out, gains, safety, nb, n_nb, info):
     n01 = cph * a01 - ell * sph * a11
     n10 = sph * a00 + ell * cph * a10
     n11 = sph * a01 + ell * cph * a11
+    ndet = n00 * n11 - n01 * n10
     m = n_nb[i]
     G = np.empty((m + 8, 2))
     hv = np.empty(m + 8)
     rows = 0
     violated = False
+    side0, side1 = 0.0, 0.0    # tie-break: wanted sideways change of c_ddot
     ds = s[SAFE_MIN_DISTANCE] + 2.0 * ell
     for j in range(m + 4):
         if j < m:     # neighbour j: unit normal k = (c_i - c_j) / |.|
@@ -556,7 +563,11 @@ def safety_robot(i, inp, out, gains, safety, nb, n_nb, info):
         G[rows, 0] = k0 * n00 + k1 * n10
         G[rows, 1] = k0 * n01 + k1 * n11
         hv[rows] = -part * (curvature + 2.0 * lam * hd + lam * lam * h) - (k0 * a0 + k1 * a1)
-        violated = violated or hv[rows] > 0.0
+        if hv[rows] > 0.0:
+            violated = True
+            if j < m:   # right of the approach direction d = -k: (d1, -d0) = (-k1, k0)
+                side0 -= hv[rows] * k1
+                side1 += hv[rows] * k0
         rows += 1
     if not violated:
         return
@@ -569,18 +580,36 @@ def safety_robot(i, inp, out, gains, safety, nb, n_nb, info):
         G[rows + 1, 0], G[rows + 1, 1] = (1.0, 0.0) if k == 0 else (0.0, 1.0)
         hv[rows + 1] = -lim - uk
         rows += 2
+    # objective min |du - b|^2: solve for x = du - b with the rows shifted by G b
+    gain = s[SAFE_SIDESTEP]
+    b0 = gain * (n11 * side0 - n01 * side1) / ndet
+    b1 = gain * (-n10 * side0 + n00 * side1) / ndet
+    shifted = np.empty(rows)
     du = np.zeros(2)
     status = SAFETY_FILTERED
-    if not solve_qp2(G, hv, rows, du):
-        status = SAFETY_NO_VOLTAGE_ROWS
+    solved = False
+    for attempt in range(4):   # (bias, voltage rows): (y, y), (n, y), (y, n), (n, n)
+        use_bias = attempt % 2 == 0
+        if use_bias and gain == 0.0:
+            continue
+        n_rows = rows if attempt < 2 else barrier_rows
+        bb0, bb1 = (b0, b1) if use_bias else (0.0, 0.0)
+        for r in range(n_rows):
+            shifted[r] = hv[r] - (G[r, 0] * bb0 + G[r, 1] * bb1)
+        if solve_qp2(G, shifted, n_rows, du):
+            du[0] += bb0
+            du[1] += bb1
+            status = SAFETY_FILTERED if attempt < 2 else SAFETY_NO_VOLTAGE_ROWS
+            rows = n_rows
+            solved = True
+            break
+    if not solved:
+        status = SAFETY_BRAKING          # c_ddot = -2 lam c_dot: du = N^{-1} da
         rows = barrier_rows
-        if not solve_qp2(G, hv, rows, du):
-            status = SAFETY_BRAKING          # c_ddot = -2 lam c_dot: du = N^{-1} da
-            da0 = -2.0 * lam * cd0 - a0
-            da1 = -2.0 * lam * cd1 - a1
-            ndet = n00 * n11 - n01 * n10
-            du[0] = (n11 * da0 - n01 * da1) / ndet
-            du[1] = (-n10 * da0 + n00 * da1) / ndet
+        da0 = -2.0 * lam * cd0 - a0
+        da1 = -2.0 * lam * cd1 - a1
+        du[0] = (n11 * da0 - n01 * da1) / ndet
+        du[1] = (-n10 * da0 + n00 * da1) / ndet
     active = 0
     for r in range(rows):
         if abs(G[r, 0] * du[0] + G[r, 1] * du[1] - hv[r]) <= 1e-6 * (1.0 + abs(hv[r])):
@@ -595,12 +624,14 @@ def safety_robot(i, inp, out, gains, safety, nb, n_nb, info):
     info[i, I_STATUS] = status
     info[i, I_DU] = math.hypot(out[i, O_U] - u0, out[i, O_U + 1] - u1)
     info[i, I_ACTIVE] = active
+    if s[SAFE_HOLD_ADAPTATION] != 0.0:
+        state[i, S_HOLD] = 1.0
 
 
-def _safety_step(inp, out, gains, safety, nb, n_nb, info):
+def _safety_step(inp, out, gains, safety, nb, n_nb, info, state):
     """Run :func:`safety_robot` for every robot (the node's step after ``control_step``)."""
     for i in range(inp.shape[0]):
-        safety_robot(i, inp, out, gains, safety, nb, n_nb, info)
+        safety_robot(i, inp, out, gains, safety, nb, n_nb, info, state)
 
 
 safety_step = _njit(name='safety_step')(_safety_step)
@@ -973,7 +1004,7 @@ def _run_team(k0, k1, period, plant_nsteps, plant_dt, rk4, t_plant, world, ref, 
                             nb[i, slot, c] = trk[i, slot, c]
                         slot += 1
                     n_nb[i] = slot
-                    safety_robot(i, inp, out, gains, safety, nb, n_nb, info)
+                    safety_robot(i, inp, out, gains, safety, nb, n_nb, info, state)
                     u_hold[i, 0], u_hold[i, 1] = out[i, O_U], out[i, O_U + 1]
                     status = info[i, I_STATUS]
                     margin, wall = info[i, I_MARGIN], info[i, I_WALL_MARGIN]

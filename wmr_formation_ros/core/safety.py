@@ -28,6 +28,17 @@ Parameters (``safety.*``; :data:`DEFAULTS`):
                     gains of the alpha-beta tracker of each neighbour's protected point
 ``range``           m, neighbours farther than this are ignored (and, over ROS, a stale
                     neighbour within it makes the follower fail safe)
+``sidestep``        >= 0: right-hand tie-break; the filter prefers to turn this share of
+                    the acceleration a neighbour blocks into one to the right of the
+                    approach (0: plain least change; it never loosens a constraint)
+``hold_adaptation`` pause the adaptive laws (31)-(32) in the period after one whose
+                    command the filter changed (anti-windup: the law must not integrate
+                    the error the filter makes)
+
+The filter predicts the robot's acceleration from the follower's own model
+(``robot.*``): ``v_dot = A u + f(v)``, ``A = K_1 M_bar^{-1} B_bar`` and ``f`` the
+back-EMF and ``m_c d`` terms of (6) (:func:`drift_row`); friction and the disturbance
+are what the margin and the rate absorb.
 """
 
 from dataclasses import dataclass
@@ -48,6 +59,8 @@ DEFAULTS = {
     'safety.tracker_alpha': 0.5,
     'safety.tracker_beta': 0.15,
     'safety.range': 5.0,
+    'safety.sidestep': 1.0,
+    'safety.hold_adaptation': True,
 }
 """Defaults of the ``safety.*`` parameters (the nodes' descriptors use them too)."""
 
@@ -85,6 +98,8 @@ class SafetyOptions:
     tracker_alpha: float
     tracker_beta: float
     neighbour_range: float   # parameter safety.range
+    sidestep: float
+    hold_adaptation: bool
 
     @classmethod
     def from_params(cls, params, prefix='safety.'):
@@ -99,10 +114,12 @@ class SafetyOptions:
             raise ValueError("parameter 'safety.arena' must be empty or "
                              f'[x_min, x_max, y_min, y_max] with x_min < x_max, y_min < y_max, '
                              f'got {list(arena)}')
-        enabled = params.get('safety.enabled', DEFAULTS['safety.enabled'])
-        if not isinstance(enabled, (bool, np.bool_)):
-            raise ValueError(f"parameter 'safety.enabled' must be true or false, got {enabled!r}")
-        opts = cls(enabled=bool(enabled),
+        flags = {}
+        for key in ('safety.enabled', 'safety.hold_adaptation'):
+            flags[key] = params.get(key, DEFAULTS[key])
+            if not isinstance(flags[key], (bool, np.bool_)):
+                raise ValueError(f"parameter '{key}' must be true or false, got {flags[key]!r}")
+        opts = cls(enabled=bool(flags['safety.enabled']),
                    min_distance=_number(params, 'safety.min_distance', 0.0, 100.0, True),
                    lookahead=_number(params, 'safety.lookahead', 0.0, 10.0, True),
                    rate=_number(params, 'safety.rate', 0.0, 100.0, True),
@@ -111,7 +128,9 @@ class SafetyOptions:
                    arena=arena,
                    tracker_alpha=_number(params, 'safety.tracker_alpha', 0.0, 1.0, True),
                    tracker_beta=_number(params, 'safety.tracker_beta', 0.0, 2.0, True),
-                   neighbour_range=_number(params, 'safety.range', 0.0, 1e6, True))
+                   neighbour_range=_number(params, 'safety.range', 0.0, 1e6, True),
+                   sidestep=_number(params, 'safety.sidestep', 0.0, 10.0),
+                   hold_adaptation=bool(flags['safety.hold_adaptation']))
         if arena:
             half = opts.wall_distance + opts.lookahead
             if arena[1] - arena[0] <= 2 * half or arena[3] - arena[2] <= 2 * half:
@@ -119,9 +138,14 @@ class SafetyOptions:
                                  f"'safety.wall_distance' + 'safety.lookahead' ({half:g} m)")
         return opts
 
-    def row(self):
-        """Return this robot's row of the kernel's ``safety`` table (``kernel.SAFE_*``)."""
-        r = np.empty(K.N_SAFETY)
+    def row(self, robot=None):
+        """
+        Return this robot's row of the kernel's ``safety`` table (``kernel.SAFE_*``).
+
+        ``robot`` (:class:`.model.RobotParameters`, the follower's ``robot.*``) gives
+        the model terms of :func:`drift_row`; without it they are zero.
+        """
+        r = np.zeros(K.N_SAFETY)
         r[K.SAFE_ENABLED] = 1.0 if self.enabled else 0.0
         r[K.SAFE_MIN_DISTANCE] = self.min_distance
         r[K.SAFE_LOOKAHEAD] = self.lookahead
@@ -133,7 +157,25 @@ class SafetyOptions:
         r[K.SAFE_ALPHA] = self.tracker_alpha
         r[K.SAFE_BETA] = self.tracker_beta
         r[K.SAFE_RANGE] = self.neighbour_range
+        r[K.SAFE_SIDESTEP] = self.sidestep
+        r[K.SAFE_HOLD_ADAPTATION] = 1.0 if self.hold_adaptation else 0.0
+        if robot is not None:
+            r[K.SAFE_EMF1:K.SAFE_COR2 + 1] = drift_row(robot)
         return r
+
+
+def drift_row(robot):
+    """
+    Model terms of ``v_dot = A u + f(v)`` the filter predicts with, from (6) and the motors.
+
+    ``f = (-e_1 v_1 - c_1 v_2^2, -e_2 v_2 + c_2 v_1 v_2)`` with the back-EMF
+    ``e_1 = 2 K_2 / (r^2 m)``, ``e_2 = 2 b^2 K_2 / (r^2 I)`` and ``c_1 = m_c d / m``,
+    ``c_2 = m_c d / I``; returns ``(e_1, e_2, c_1, c_2)`` (the ``SAFE_EMF*``,
+    ``SAFE_COR*`` columns).
+    """
+    r = robot
+    emf = 2.0 * r.K2 / r.r ** 2
+    return (emf / r.m, emf * r.b ** 2 / r.inertia, r.m_c * r.d / r.m, r.m_c * r.d / r.inertia)
 
 
 class NeighbourTracks:
@@ -174,22 +216,26 @@ class SafetyFilter:
     """
     The filter for one robot (or a team) after :meth:`.FormationController.compute`.
 
+    It pauses the controller's adaptation (its ``state``) after a filtered period.
+
     ``apply(inputs, outputs, neighbours)`` filters ``outputs[:, O_U:O_U + 2]`` in
     place from the controller's kernel rows and the neighbours' tracked points
     ``(N, M, 4)``; returns ``info`` (N, ``kernel.N_INFO``).
     """
 
-    def __init__(self, options, gains_table, neighbours):
-        """Filter the robots of ``gains_table`` (the controller's), ``neighbours`` each."""
-        n = gains_table.shape[0]
+    def __init__(self, options, controller, neighbours):
+        """Filter the robots of ``controller`` (a FormationController), ``neighbours`` each."""
+        self.controller = controller
+        n = controller.n
         self.options = options
-        self.table = np.ascontiguousarray(np.tile(options.row(), (n, 1)))
-        self.gains = gains_table
+        self.table = np.ascontiguousarray(np.tile(options.row(controller.nominal), (n, 1)))
+        self.gains = controller.table
         self.count = np.full(n, int(neighbours), dtype=np.int64)
         self.info = np.zeros((n, K.N_INFO))
 
     def apply(self, inputs, outputs, neighbours):
         """Filter the voltages in ``outputs`` in place; return the per-robot info rows."""
         K.safety_step(inputs, outputs, self.gains, self.table,
-                      np.ascontiguousarray(neighbours, dtype=float), self.count, self.info)
+                      np.ascontiguousarray(neighbours, dtype=float), self.count, self.info,
+                      self.controller.state)
         return self.info
