@@ -4,9 +4,11 @@ Issue #22 over ROS: four followers swap slots in a lockstep run, with and withou
 ``config/safety_swap.yaml``: Scenario 1's team in formation; at 10 s of leader time
 follower_1 (1.5 m, -45 deg) and follower_3 (1.5 m, +45 deg) trade slots
 (``formation.changes.*``), and both slots pass (1.5 m, 0 deg) at the same instant.  The
-team is what ``wmr-formation run`` starts (:func:`~wmr_formation_ros.bringup.team.team_specs`:
-the file lists no ``safety.neighbours``, so the bringup gives every follower the team),
-plus a ``team_guard`` watching the poses with ``guard.min_distance`` = ``safety.min_distance``.
+team is what ``wmr-formation run`` starts (:func:`~wmr_formation_ros.bringup.team.team_specs`
+with its default layout, two ``follower_team`` processes of two followers on this 2-core
+machine; the file lists no ``safety.neighbours``, so the bringup gives every follower the
+team), plus a ``team_guard`` watching the poses with ``guard.min_distance`` =
+``safety.min_distance``.
 
 * filter on: the least true distance between any two robots (the simulator's record) stays
   at or above ``safety.min_distance``, the guard never stops the team, and the run is the
@@ -18,13 +20,15 @@ plus a ``team_guard`` watching the poses with ``guard.min_distance`` = ``safety.
 """
 
 from itertools import combinations
+import subprocess
+import sys
 
 import numpy as np
 import pytest
-from ros_test_utils import ProbeNode, start_node, stop_nodes
+from ros_test_utils import ProbeNode, ROOT, start_node, stop_nodes
 from std_msgs.msg import Bool
 
-from wmr_formation_ros.bringup.team import team_specs
+from wmr_formation_ros.bringup.team import default_followers_per_process, team_specs
 from wmr_formation_ros.core.config import scenario_files
 from wmr_formation_ros.core.simulation import Scenario, simulate
 from wmr_formation_ros.interface import contract
@@ -45,6 +49,17 @@ def _min_distance(poses):
     return best
 
 
+def _start(spec, env, log_dir):
+    """Start one process of the bringup's team (``start_node`` with its arguments)."""
+    log_dir.mkdir(parents=True, exist_ok=True)
+    tag = spec.namespace.strip('/') or spec.name
+    out = open(log_dir / f'{tag}.log', 'w')
+    proc = subprocess.Popen(spec.command(sys.executable), env=env, stdout=out,
+                            stderr=subprocess.STDOUT, cwd=str(ROOT), start_new_session=True)
+    proc.log_path, proc.log_file = log_dir / f'{tag}.log', out
+    return proc
+
+
 def _run(ros_env, tmp_path, extra=(), guard=None):
     """
     Run the bringup's lockstep team; return the scenario, its record and ``/team/estop``.
@@ -52,15 +67,17 @@ def _run(ros_env, tmp_path, extra=(), guard=None):
     ``guard``: also a ``team_guard`` with this ``guard.min_distance`` (m).
     """
     record = tmp_path / 'record.npz'
+    robots = Scenario.load(CONFIG).robots
     specs = team_specs(CONFIG, lockstep=True, duration=DURATION, record_path=record,
-                       extra=extra)
-    follower = next(s for s in specs if s.executable == 'follower_controller')
-    heard = ('safety.neighbours', tuple(Scenario.load(CONFIG).robots))
-    assert (heard in follower.parameters) == (not extra)   # the filter on: the bringup's team
+                       extra=extra, followers_per_process=default_followers_per_process(
+                           len(robots), cores=2))
+    teams = [s for s in specs if s.executable == 'follower_team']
+    assert len(teams) == 2
+    heard = ('safety.neighbours', tuple(robots))
+    assert (heard in teams[0].parameters) == (not extra)   # the filter on: the bringup's team
     procs, sim = [], None
     for spec in specs:
-        proc = start_node(spec.executable, spec.ros_args(), ros_env, tmp_path,
-                          tag=spec.namespace.strip('/') or spec.executable)
+        proc = _start(spec, ros_env, tmp_path)
         if spec.executable == 'plant_simulator':
             sim = proc
         else:
@@ -84,9 +101,9 @@ def _run(ros_env, tmp_path, extra=(), guard=None):
         stop_nodes(procs + [sim])
     log = (tmp_path / 'plant_simulator.log').read_text()
     assert 'no voltages from' not in log, log   # no step fell back to a timeout
-    for robot in ('follower_1', 'follower_3'):
-        text = (tmp_path / f'{robot}.log').read_text()
-        assert 'formation change 0' in text, text   # the scheduled swap started
+    text = ''.join((tmp_path / f'{s.name}.log').read_text() for s in teams)
+    for robot in ('follower_1', 'follower_3'):   # the scheduled swap started
+        assert f'[{robot}.follower_controller]: formation change 0' in text, text
     scenario = Scenario(scenario_files(CONFIG, extra=extra))
     rho, theta = scenario.formation()
     return scenario, read_record(record, rho, theta), stops
