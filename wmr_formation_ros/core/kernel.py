@@ -185,7 +185,8 @@ def control_robot(i, inp, gains, form, centers, inv_width, mode, state, flags, w
     robot's previous step, 0 on the first); ``form`` (N, ``N_FORM``) = ``rho``,
     ``theta`` and the formation-vector rates ``(rho_dot, theta_dot, rho_ddot,
     theta_ddot)``; ``state`` (N, ``N_STATE``) = observer ``pi_1``, ``pi_2``, unwrapped
-    heading, ``alpha_M_hat``, adaptation held (set by :func:`safety_robot`); ``flags`` (N, 2) = observer initialized, heading known;
+    heading, ``alpha_M_hat``, adaptation held (set by :func:`safety_robot`); ``flags``
+    (N, 2) = observer initialized, heading known;
     ``w`` (N, 2, l) weights; ``out`` (N, ``N_OUT``) = ``u``, ``u_commanded``, ``z``,
     ``e``, ``z_dot_hat``, ``v_hat``, error signal, weight norms (pairs).  A robot whose
     pose or reference is not finite gets zero voltages (other outputs NaN) and keeps
