@@ -84,12 +84,12 @@ def test_the_give_up_line_groups_the_silent_followers_by_what_they_lack():
     assert line.startswith(STALLED) and '\n' not in line
     assert 'at step 88 (t = 1.76 s)' in line and 'lockstep_give_up = 30 s' in line
     assert '4 of 5 followers silent' in line and 'follower_1' not in line
-    assert 'follower_2, follower_3 lack reference' in line and 'never discovered' in line
-    assert 'follower_4 lack never discovered' in line
-    assert 'follower_5 lack poses' in line
-    assert lacks(evidence[0]).startswith('a reference covering the pose')
-    assert lacks(evidence[1], leader_connected=False).startswith('clock and reference')
-    assert lacks(Evidence(True, True, None)).startswith('reference or pose')
-    assert lacks(Evidence(True, False, {})).startswith('a command path')
+    assert 'follower_2, follower_3: no reference' in line and 'never discovered' in line
+    assert 'follower_4: never discovered' in line
+    assert 'follower_5: no poses' in line
+    assert lacks(evidence[0]).startswith('no reference covering the pose')
+    assert lacks(evidence[1], leader_connected=False).startswith('no clock, no reference')
+    assert lacks(Evidence(True, True, None)).startswith('no reference or no pose')
+    assert lacks(Evidence(True, False, {})).startswith('no command path')
     start = silence_report(robots, [3], evidence, 0, 0, 5_000 * MS, starting=True)
     assert 'before step 0: the team did not connect' in start

@@ -80,7 +80,7 @@ def test_a_follower_without_the_leader_ends_the_run_with_one_line_naming_it(
     line = lines[0]
     assert re.match(r'lockstep stalled at step \d+ \(t = [\d.]+ s\) within', line), line
     assert 'lockstep_give_up = 4 s' in line and '1 of 4 followers silent' in line, line
-    assert 'follower_2 lack reference' in line and 'leader was never discovered' in line, line
+    assert 'follower_2: no reference' in line and 'leader was never discovered' in line, line
     assert 'follower_1' not in line and 'Traceback' not in text, text[-3000:]
     assert 'stopping the team needed' not in text, text[-3000:]
     log = (tmp_path / 'run' / 'logs' / 'plant_simulator.log').read_text()

@@ -153,18 +153,18 @@ def lacks(evidence, leader_connected=True):
     if not evidence.pose_matched and not evidence.command_matched and diagnostics is None:
         return 'never discovered (no pose subscription, no command publisher, no diagnostics)'
     if not evidence.pose_matched:
-        return 'poses (its pose subscription is not matched)'
+        return 'no poses (its pose subscription is not matched)'
     if not evidence.command_matched:
-        return 'a command path (its wheel_voltages publisher is not matched)'
+        return 'no command path (its wheel_voltages publisher is not matched)'
     if not leader_connected:
-        return 'clock and reference (the leader is not matched on /clock or /leader/reference)'
+        return 'no clock, no reference (the leader is not matched on /clock or /leader/reference)'
     if diagnostics is None:
-        return 'reference or pose (matched, but no diagnostics from it)'
+        return 'no reference or no pose (matched, but no diagnostics from it)'
     if diagnostics.get('reference_publishers') == '0':
-        return 'reference (its /leader/reference subscription matched no publisher: the ' \
+        return 'no reference (its /leader/reference subscription matched no publisher: the ' \
                'leader was never discovered)'
     state = diagnostics.get('state', '?')
-    return f'a reference covering the pose (leader matched; its state: {state})'
+    return f'no reference covering the pose (leader matched; its state: {state})'
 
 
 def silence_report(robots, silent, evidence, step, stamp_ns, give_up_ns,
@@ -200,7 +200,7 @@ def silence_report(robots, silent, evidence, step, stamp_ns, give_up_ns,
     groups = {}
     for i in silent:
         groups.setdefault(lacks(evidence[i], leader_connected), []).append(robots[i])
-    what = '; '.join(f'{", ".join(names)} lack {reason}' for reason, names in groups.items())
+    what = '; '.join(f'{", ".join(names)}: {reason}' for reason, names in groups.items())
     when = ('before step 0: the team did not connect' if starting else
             f'at step {step} (t = {stamp_ns * 1e-9:.2f} s)')
     return (f'{STALLED} {when} within lockstep_give_up = {give_up_ns * 1e-9:g} s: '
