@@ -2,6 +2,7 @@
 
 import os
 from pathlib import Path
+import re
 import signal
 import subprocess
 import sys
@@ -69,6 +70,26 @@ def output_of(proc):
     """Return what a started node printed so far."""
     proc.log_file.flush()
     return proc.log_path.read_text()
+
+
+# a node's log line in the tests' format (conftest.LOG_FORMAT): severity, wall time, name
+LOG_LINE = re.compile(r'^\[\w+\] \[(\d+\.\d+)\] \[[^]]*\]: (.*)$')
+
+
+def log_lines(log, prefixes, start=0.0, end=float('inf')):
+    """
+    ``(wall time s, text)`` of a node's log lines that begin with one of ``prefixes``.
+
+    The time is the node's own clock when it wrote the line (its deadlines, its
+    decisions), whatever this process was doing; only lines in ``[start, end)``.
+    """
+    lines = []
+    for line in log.splitlines():
+        match = LOG_LINE.match(line)
+        if match and match.group(2).startswith(prefixes) \
+                and start <= float(match.group(1)) < end:
+            lines.append((float(match.group(1)), match.group(2)))
+    return lines
 
 
 def stop_nodes(procs, sig=signal.SIGINT, timeout=10.0):

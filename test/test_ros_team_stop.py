@@ -26,12 +26,14 @@ leader      the leader is killed and restarted: the followers fail safe on the
             reference time-out and disarm (a restarted leader never drives them).
 
 Checked per phase: the motors of every robot are at zero within ``ZERO_BOUND`` of the
-moment the stop was decided (the guard's ``/team/estop`` true, the command guard's
-time-out, the follower's reference time-out) and stay at zero through the hold; the
-followers are disarmed (``wmr-formation status``) and the leader is paused or held;
-``wmr-formation start`` is refused while the stop is latched.  The measured latencies
-are printed (the closing note of issue #19 quotes them); the bound is two control
-periods plus scheduling slack on a loaded 2-core machine.
+moment the stop was decided (the team_guard's ``team stop:`` log line, the follower's
+``disarmed:`` line, the kill of a follower or the leader plus its time-out) and stay at
+zero through the hold; the followers are disarmed (``wmr-formation status``) and the
+leader is paused or held; ``wmr-formation start`` is refused while the stop is latched.
+"The motors" are what the simulator applied, from its record (its clock): when this
+process receives a message is not part of any measurement.  The measured latencies are
+printed (the closing note of issue #19 quotes them); the bound is two control periods
+plus the nodes' scheduling on a loaded 2-core machine (a stop is a wall-clock promise).
 """
 
 import os
@@ -45,7 +47,7 @@ from conftest import make_ros_env, release_domain
 from geometry_msgs.msg import PoseStamped
 import numpy as np
 import pytest
-from ros_test_utils import params_files, ProbeNode, start_node, stop_nodes
+from ros_test_utils import log_lines, params_files, ProbeNode, start_node, stop_nodes
 from std_msgs.msg import Bool, Empty, Float64MultiArray
 from std_srvs.srv import Trigger
 
@@ -81,6 +83,7 @@ class Team:
         self.tmp = tmp
         self.env = make_ros_env(tmp / 'ros_log')
         self.files = [*params_files(1, armed=False), '--params-file', str(_team_file(tmp))]
+        self.record = tmp / 'record.npz'   # what the simulator applied to the motors, when
         self.procs = {}
         self.motor = {r: [] for r in ROBOTS}     # (monotonic, [u_r, u_l]) at the motors
         self.estop = []                          # (monotonic, bool)
@@ -107,7 +110,8 @@ def team(tmp_path_factory):
     tmp = tmp_path_factory.mktemp('team_stop')
     t = Team(tmp)
     remaps = [a for r in ROBOTS for a in ('-r', f'/{r}/wheel_voltages:=/{r}/motor_voltages')]
-    t.start('sim', 'plant_simulator', [*t.files, '-p', 'duration:=0.0', *remaps])
+    t.start('sim', 'plant_simulator', [*t.files, '-p', 'duration:=0.0',
+                                       '-p', f'record_path:={t.record}', *remaps])
     for robot in ROBOTS:
         t.follower(robot)
         t.start(f'guard_{robot}', 'command_guard',
@@ -172,33 +176,50 @@ def team(tmp_path_factory):
                 moving = {r: np.abs(np.array([u for _, u in t.motor[r][-20:]])).max()
                           for r in ROBOTS}
                 n_estop = len(t.estop)
-                t_inject = time.monotonic()
+                t_inject, wall_inject = time.monotonic(), time.time()
                 events = inject() or {}
                 spin(HOLD)
                 code, status = cli('status', '--robots', TEAM)
                 refused = cli('start')
-                phases[name] = {'t_inject': t_inject, 'events': events, 'moving': moving,
+                phases[name] = {'t_inject': t_inject, 'wall_inject': wall_inject,
+                                'events': events, 'moving': moving,
                                 'estops': t.estop[n_estop:], 'status': status,
                                 'start_refused': refused}
                 print(f'{name}: status\n{status}')
+
+            def call(client, timeout=10.0):
+                # a service call (re-sent each second) that keeps the operator's heartbeat
+                # going: ProbeNode.call would not, and a slow answer stopped the team
+                deadline = time.monotonic() + timeout
+                while not client.service_is_ready():
+                    assert time.monotonic() < deadline, f'no service {client.srv_name}'
+                    spin(0.02)
+                while True:
+                    future = client.call_async(Trigger.Request())
+                    resend = min(time.monotonic() + 1.0, deadline)
+                    while not future.done() and time.monotonic() < resend:
+                        spin(0.005)
+                    if future.done():
+                        return future.result()
+                    assert time.monotonic() < deadline, f'no answer of {client.srv_name}'
 
             stop_client = node.create_client(Trigger, contract.TEAM_STOP_SERVICE)
 
             disarm_client = node.create_client(Trigger, '/follower_1/follower_controller/disarm')
 
             def disarm_one():   # one robot stops: the leader must not drive on
-                answer = probe.call(disarm_client, Trigger.Request(), resend=1.0)
+                answer = call(disarm_client)
                 assert answer.success, answer.message
 
             def team_stop():   # the one service (a lab's e-stop node calls it)
-                answer = probe.call(stop_client, Trigger.Request(), resend=1.0)
+                answer = call(stop_client)
                 assert answer.success, answer.message
 
             def cli_stop():    # the operator's command: a process, discovery included
-                started = time.monotonic()
+                started = time.time()
                 code, out = cli('stop', '--robots', TEAM)
                 assert code == 0, out
-                return {'started': started, 'returned': time.monotonic(), 'output': out}
+                return {'wall_started': started, 'wall_returned': time.time(), 'output': out}
 
             def heartbeat_loss():
                 t.heartbeat = False
@@ -222,17 +243,19 @@ def team(tmp_path_factory):
             def crash():
                 os.kill(t.procs['follower_2'].pid, signal.SIGKILL)
                 killed = time.monotonic()
+                wall_killed = time.time()   # a moment after the kill
                 spin(1.0)
                 t.follower('follower_2', tag='follower_2_restarted')
-                return {'killed': killed}
+                return {'killed': killed, 'wall_killed': wall_killed}
 
             def leader_restart():
                 os.kill(t.procs['leader'].pid, signal.SIGKILL)
                 killed = time.monotonic()
+                wall_killed = time.time()   # a moment after the kill
                 spin(1.0)
                 t.leader(tag='leader_restarted')
                 spin(3.0)   # up again: its reference is back, the followers stay disarmed
-                return {'killed': killed}
+                return {'killed': killed, 'wall_killed': wall_killed}
 
             for name, inject in (('disarm_one', disarm_one), ('team_stop', team_stop),
                                  ('cli_stop', cli_stop),
@@ -246,25 +269,44 @@ def team(tmp_path_factory):
         logs = {name: p.log_path.read_text() for name, p in t.procs.items()}
         release_domain(t.env['ROS_DOMAIN_ID'])
     t.phases, t.codes, t.logs = phases, codes, logs
+    with np.load(t.record) as record:   # saved by the simulator when it was stopped
+        t.stamps, t.u = record['stamp_ns'] * 1e-9, record['u']
     return t
 
 
-def _zero_latency(samples, since, hold):
-    """Return the s from ``since`` until the motors are at zero for good (within ``hold``)."""
-    after = [(ts, u) for ts, u in samples if since <= ts <= since + hold]
-    assert after, 'no motor command after the event'
-    nonzero = [i for i, (_ts, u) in enumerate(after) if np.any(u)]
-    if not nonzero:
-        return after[0][0] - since
+def _applied(team, robot):
+    """
+    ``(wall s, (K, 2) volts)`` the simulator applied to a robot's motors (its record).
+
+    Record row k holds the voltages the simulator took at its next tick (row k + 1's
+    stamp) for the period before it: the time a command reached the motors, by the
+    simulator's clock, whatever this process was doing.
+    """
+    return team.stamps[1:], team.u[:-1, ROBOTS.index(robot)]
+
+
+def _zero_latency(team, robot, since, hold):
+    """Return the s from ``since`` (wall) until the motors are at zero for good (``hold``)."""
+    at, u = _applied(team, robot)
+    inside = (at >= since) & (at <= since + hold)
+    at, u = at[inside], u[inside]
+    assert len(at), 'no motor command after the event'
+    nonzero = np.flatnonzero(np.any(u != 0.0, axis=1))
+    if not len(nonzero):
+        return at[0] - since
     last = nonzero[-1]
-    assert last + 1 < len(after), 'the motors were still driven at the end of the hold'
-    return after[last + 1][0] - since
+    assert last + 1 < len(at), 'the motors were still driven at the end of the hold'
+    return at[last + 1] - since
 
 
-def _stop_time(phase):
-    stops = [ts for ts, stopped in phase['estops'] if stopped]
-    assert stops, 'the team guard did not latch the stop'
-    return stops[0]
+def _stop_time(team, phase, until=None):
+    """Return when the team_guard decided the phase's stop (wall s: its log line)."""
+    assert any(stopped for _ts, stopped in phase['estops']), \
+        'the team guard did not latch the stop'
+    lines = log_lines(team.logs['team_guard'], ('team stop:',), phase['wall_inject'],
+                      phase['wall_inject'] + HOLD if until is None else until)
+    assert lines, team.logs['team_guard']
+    return lines[0][0]
 
 
 @pytest.mark.ros
@@ -273,18 +315,19 @@ def _stop_time(phase):
 def test_a_team_stop_zeroes_every_motor_within_two_periods(team, name):
     phase = team.phases[name]
     assert all(v > 0.1 for v in phase['moving'].values()), phase['moving']  # it was driving
-    stop = _stop_time(phase)
+    stop = _stop_time(team, phase)
     for robot in ROBOTS:
-        latency = _zero_latency(team.motor[robot], stop, HOLD)
-        print(f'{name} {robot}: motors at zero {latency * 1e3:.1f} ms after /team/estop')
+        latency = _zero_latency(team, robot, stop, HOLD)
+        print(f'{name} {robot}: motors at zero {latency * 1e3:.1f} ms after the team stop')
         assert latency <= ZERO_BOUND, (robot, latency)
     _assert_stays_stopped(team, phase, stop)
 
 
 def _assert_motionless(team, robot, since, until):
-    """Every motor command of ``robot`` in ``(since, until]`` is zero (and there are some)."""
-    late = [u for ts, u in team.motor[robot] if since < ts <= until]
-    assert late and not any(np.any(u) for u in late), robot
+    """Assert that the motors of ``robot`` are at zero from ``since`` through ``until``."""
+    at, u = _applied(team, robot)
+    late = u[(at > since) & (at <= until)]
+    assert len(late) and not late.any(), robot
 
 
 def _status_line(phase, name):
@@ -294,7 +337,7 @@ def _status_line(phase, name):
 
 def _assert_stays_stopped(team, phase, stop):
     for robot in ROBOTS:   # no motion until armed
-        _assert_motionless(team, robot, stop + ZERO_BOUND, phase['t_inject'] + HOLD)
+        _assert_motionless(team, robot, stop + ZERO_BOUND, phase['wall_inject'] + HOLD)
         assert 'armed=false' in _status_line(phase, robot)
     code, out = phase['start_refused']
     assert code != 0 and 'team stop is active' in out, out
@@ -307,8 +350,11 @@ def test_the_leader_pauses_when_one_follower_stops(team):
     leader = _status_line(phase, 'virtual_leader')
     assert 'paused' in leader and 'follower_1 stopped' in leader, leader
     assert 'paused: follower_1 stopped' in team.logs['leader']
-    _assert_motionless(team, 'follower_1', phase['t_inject'] + ZERO_BOUND,
-                       phase['t_inject'] + HOLD)
+    disarmed = log_lines(team.logs['follower_1'], ('disarmed:',), phase['wall_inject'],
+                         phase['wall_inject'] + HOLD)   # when it did, by its clock
+    assert disarmed, team.logs['follower_1']
+    _assert_motionless(team, 'follower_1', disarmed[0][0] + ZERO_BOUND,
+                       phase['wall_inject'] + HOLD)
 
 
 @pytest.mark.ros
@@ -316,16 +362,17 @@ def test_the_leader_pauses_when_one_follower_stops(team):
 def test_wmr_formation_stop_stops_the_team(team):
     phase = team.phases['cli_stop']
     assert all(v > 0.1 for v in phase['moving'].values()), phase['moving']
-    started = phase['events']['started']
+    started = phase['events']['wall_started']
     for robot in ROBOTS:
         # a fresh process: its start and DDS discovery come first (printed, not bounded)
-        latency = _zero_latency(team.motor[robot], started, HOLD + 3.0)
+        latency = _zero_latency(team, robot, started, HOLD + 3.0)
         print(f'cli_stop {robot}: motors at zero {latency * 1e3:.0f} ms after '
               '`wmr-formation stop` was started')
     assert re.search(r'follower_1: (already )?disarmed', phase['events']['output'])
-    returned = phase['events']['returned']
-    for robot in ROBOTS:   # from the command's end through the hold: nothing moves
-        _assert_motionless(team, robot, returned, returned + HOLD)
+    returned = phase['events']['wall_returned']
+    stop = _stop_time(team, phase, until=returned + HOLD)   # the process started first
+    for robot in ROBOTS:   # from the stop through the command's end and the hold: no motion
+        _assert_motionless(team, robot, stop + ZERO_BOUND, returned + HOLD)
         line = _status_line(phase, robot)
         assert 'armed=false' in line and 'team_stop=true' in line, line
     code, out = phase['start_refused']
@@ -336,14 +383,14 @@ def test_wmr_formation_stop_stops_the_team(team):
 @pytest.mark.timeout(400)
 def test_a_crashed_follower_stops_the_team_and_its_own_motors(team):
     phase = team.phases['crash']
-    killed = phase['events']['killed']
-    own = _zero_latency(team.motor['follower_2'], killed, HOLD)
+    killed = phase['events']['wall_killed']
+    own = _zero_latency(team, 'follower_2', killed, HOLD)
     print(f'crash follower_2: motors at zero {own * 1e3:.1f} ms after SIGKILL')
     assert own <= COMMAND_TIMEOUT + ZERO_BOUND
-    stop = _stop_time(phase)
+    stop = _stop_time(team, phase)
     assert 'follower_2' in team.logs['team_guard']
-    latency = _zero_latency(team.motor['follower_1'], stop, HOLD)
-    print(f'crash follower_1: motors at zero {latency * 1e3:.1f} ms after /team/estop')
+    latency = _zero_latency(team, 'follower_1', stop, HOLD)
+    print(f'crash follower_1: motors at zero {latency * 1e3:.1f} ms after the team stop')
     assert latency <= ZERO_BOUND
     _assert_stays_stopped(team, phase, stop)
 
@@ -352,13 +399,13 @@ def test_a_crashed_follower_stops_the_team_and_its_own_motors(team):
 @pytest.mark.timeout(400)
 def test_a_restarted_leader_disarms_every_follower(team):
     phase = team.phases['leader']
-    killed = phase['events']['killed']
+    killed = phase['events']['wall_killed']
     for robot in ROBOTS:
-        latency = _zero_latency(team.motor[robot], killed, HOLD + 4.0)
+        latency = _zero_latency(team, robot, killed, HOLD + 4.0)
         print(f'leader {robot}: motors at zero {latency * 1e3:.1f} ms after the leader died')
         assert latency <= REFERENCE_TIMEOUT + ZERO_BOUND
         _assert_motionless(team, robot, killed + REFERENCE_TIMEOUT + ZERO_BOUND,
-                           phase['t_inject'] + 4 + HOLD)   # nothing drives again
+                           phase['wall_inject'] + 4 + HOLD)   # nothing drives again
         assert 'armed=false' in _status_line(phase, robot)
     assert 'disarmed' in team.logs['follower_1']
 

@@ -37,7 +37,8 @@ from geometry_msgs.msg import PoseStamped
 import numpy as np
 import pytest
 from rcl_interfaces.srv import SetParameters
-from ros_test_utils import output_of, params_files, ProbeNode, start_node, stop_nodes
+from ros_test_utils import log_lines, output_of, params_files, ProbeNode, start_node, \
+    stop_nodes
 from std_srvs.srv import Trigger
 
 from wmr_formation_ros.core.formation import output
@@ -219,23 +220,9 @@ def _wall(data, name, offset=0.0):
     return data['wall'][name] + int(offset * 1e9)
 
 
-LOG_LINE = re.compile(r'^\[\w+\] \[(\d+\.\d+)\] \[[^]]*\]: (.*)$')
-
-
-def _log_lines(log, prefixes, start, end):
-    """``(wall time s, text)`` of a node's log lines that begin with one of ``prefixes``."""
-    lines = []
-    for line in log.splitlines():
-        match = LOG_LINE.match(line)
-        if match and match.group(2).startswith(prefixes) \
-                and start <= float(match.group(1)) < end:
-            lines.append((float(match.group(1)), match.group(2)))
-    return lines
-
-
 def _log_events(log, prefixes, start, end):
     """Wall times (s) of a node's log lines that begin with one of ``prefixes``."""
-    return [t for t, _text in _log_lines(log, prefixes, start, end)]
+    return [t for t, _text in log_lines(log, prefixes, start, end)]
 
 
 SETTLE = 3.0   # s after a re-approach ends before the formation bound applies again (as C)
@@ -248,8 +235,8 @@ def _input_stalls(run, robot, start_ns, end_ns):
     An episode runs from its input's last sample (``pose_timeout`` before the logged
     fail-safe) to the end of the re-approach that follows, plus :data:`SETTLE`.
     """
-    lines = _log_lines(run['logs'][robot], ('fail-safe:', 're-approach'),
-                       start_ns * 1e-9, end_ns * 1e-9)
+    lines = log_lines(run['logs'][robot], ('fail-safe:', 're-approach'),
+                      start_ns * 1e-9, end_ns * 1e-9)
     mask = np.zeros_like(_window(run, 0, 0))
     begin = None
     for t, text in lines:
@@ -295,7 +282,7 @@ def test_lost_pose_stream_brakes_that_robot_only(run):
     """
     last_mono, last_wall = run['B_last']
     b, b_end = _wall(run, 'B') * 1e-9, _wall(run, 'B_end') * 1e-9
-    failsafe = _log_lines(run['logs']['follower_2'], ('fail-safe: pose timeout',), b, b_end)
+    failsafe = log_lines(run['logs']['follower_2'], ('fail-safe: pose timeout',), b, b_end)
     assert failsafe, run['logs']['follower_2']
     t_fail, text = failsafe[0]
     gap = float(re.search(r'\(([0-9.]+) s without pose\)', text).group(1))
@@ -308,7 +295,7 @@ def test_lost_pose_stream_brakes_that_robot_only(run):
     assert all(not v.any() for _t, v in after[first:])
     assert len(after) - first > 30   # kept at zero (~75 sent in 1.5 s)
     # the simulator brakes on its own command_timeout, before the follower's watchdog
-    braked = _log_lines(run['logs']['sim'], ('follower_2: no voltage command',), b, b_end)
+    braked = log_lines(run['logs']['sim'], ('follower_2: no voltage command',), b, b_end)
     assert braked, run['logs']['sim']
     t_brake, text = braked[0]
     gap = float(re.search(r'command for ([0-9.]+) s', text).group(1))
@@ -332,8 +319,8 @@ def test_frozen_leader_fails_everyone_safe_then_resumes(run):
     for r in ROBOTS:
         # whichever check sees it first: the watchdog (no reference received for
         # reference_timeout) or the next pose (its stamp that far after the reference's)
-        lines = _log_lines(run['logs'][r], ('fail-safe: reference timeout',
-                                            'fail-safe: leader reference stale'), c, c_end)
+        lines = log_lines(run['logs'][r], ('fail-safe: reference timeout',
+                                           'fail-safe: leader reference stale'), c, c_end)
         assert lines, (r, run['logs'][r])
         t_fail, text = lines[0]
         gap = abs(float(re.search(r'\((-?[0-9.]+) s (without reference|from the pose)',
@@ -380,8 +367,8 @@ def test_killed_follower_restarts_and_reconverges(run):
     assert err[checked, 1].max() < BOUND, err[checked, 1].max()
     # the simulator brakes the robot of the dead follower on its own command_timeout
     # (its log: when and after how long by its clock), and the robot stays braked
-    braked = _log_lines(run['logs']['sim'], ('follower_1: no voltage command',),
-                        _wall(run, 'D') * 1e-9, _wall(run, 'D', 0.6) * 1e-9)
+    braked = log_lines(run['logs']['sim'], ('follower_1: no voltage command',),
+                       _wall(run, 'D') * 1e-9, _wall(run, 'D', 0.6) * 1e-9)
     assert braked, run['logs']['sim']
     t_brake, text = braked[0]
     gap = float(re.search(r'command for ([0-9.]+) s', text).group(1))
