@@ -39,8 +39,10 @@ def test_lockstep_scenario_1_matches_offline(ros_env, tmp_path):
         assert sim.returncode == 0, (tmp_path / 'plant_simulator.log').read_text()
     finally:
         stop_nodes(procs + [sim])
-    # the leader's time is the simulated time: it advances through the run (~1 report/s)
-    assert len(leader_times) >= 3 and leader_times == sorted(leader_times), leader_times
+    # the leader's time is the simulated time: it advances through the run (~1 report/s;
+    # a fast run may give only two reports): in order, and at least one from mid-run
+    assert leader_times == sorted(leader_times), leader_times
+    assert any(0.0 < t < DURATION - 0.1 for t in leader_times), leader_times
     assert 0.5 * DURATION < max(leader_times) <= DURATION + 0.1, leader_times
     log = (tmp_path / 'plant_simulator.log').read_text()
     assert 'no voltages from' not in log, log   # no step fell back to a timeout
