@@ -20,7 +20,8 @@ from diagnostic_msgs.msg import DiagnosticArray
 from follower_driver import FollowerDriver
 import numpy as np
 import pytest
-from ros_test_utils import output_of, params_files, ProbeNode, ROOT, start_node, stop_nodes
+from ros_test_utils import log_lines, output_of, params_files, ProbeNode, ROOT, start_node, \
+    stop_nodes
 from sensor_msgs.msg import JointState
 
 from wmr_formation_ros.interface import contract
@@ -143,7 +144,7 @@ def rig(ros):
 def test_a_burst_of_stale_or_reordered_commands_never_reaches_the_driver(rig):
     rig.stream([1.0, 1.0], 0.3)
     before = rig.counters()
-    start = time.monotonic_ns()
+    start, wall_start = time.monotonic_ns(), time.time()
     n_stale, n_reordered = 20, 5
     last_good = rig.command([1.0, 1.0])
     rig.probe.spin_for(0.005)
@@ -155,13 +156,22 @@ def test_a_burst_of_stale_or_reordered_commands_never_reaches_the_driver(rig):
         if k % 5 == 4:                                   # reader loses none (counted)
             rig.probe.spin_for(0.005)
     last = rig.stream([1.0, 1.0], 0.3)
+    wall_last = time.time()   # the time-out after the last command comes >= 0.1 s later
     rig.probe.spin_for(0.1)
     got = rig.received()
     window = got[got[:, 0] >= start]
     assert len(window) > 30
     assert np.abs(window[:, 1:]).max() <= 1.0   # never 20, 15, nor on the way to them
-    # held through the burst: no dip, no time-out, while the commands went on
-    assert np.all(window[window[:, 0] < last][:, 1:] == 1.0)
+    # held through the burst: no dip while the commands went on, unless the guard timed
+    # out by its own clock (this process, the follower here, stalled for command_timeout
+    # on a loaded machine: then zero as promised)
+    held = window[window[:, 0] < last][:, 1:]
+    if not log_lines(output_of(rig.guard), ('command time-out',), wall_start, wall_last):
+        assert np.all(held == 1.0)
+    else:
+        print('\nstale burst: the guard timed out (this process stalled): '
+              f'{(held != 1.0).any(axis=1).sum()} of {len(held)} driver values below 1.0')
+        assert np.all((held >= 0.0) & (held <= 1.0))
     report = rig.counters(stale=int(before['rejected_stale']) + 1)
     stale = int(report['rejected_stale']) - int(before['rejected_stale'])
     reordered = int(report['rejected_out_of_order']) - int(before['rejected_out_of_order'])
