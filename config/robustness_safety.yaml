@@ -1,17 +1,16 @@
 # The safety filter's study (issue #22, item 4): `wmr-formation robustness
 # config/robustness_safety.yaml --output docs/robustness/safety` (and `--no-safety` for the
-# same runs without the filter).  The team of config/lab_example.yaml (four 9 kg robots in a
-# 4 x 3 m arena, figure-eight leader) in a column (config/safety_lab_column.yaml: the file's own
-# V is not reachable with min_distance 0.4 m) with the plant family of config/robustness_lab.yaml,
+# same runs without the filter).  The team of config/lab_example.yaml (four 9 kg robots,
+# figure-eight leader) in a column 0.6 m apart in a 7 x 6 m room (config/safety_lab.yaml:
+# lab_example's own V cannot keep 0.4 m) with the plant family of config/robustness_lab.yaml,
 # every run starting up to 0.3 m / 0.5 rad from the column's slots (at least 0.45 m apart) and
 # swapping the slots of two random pairs of followers at random times (the robots must pass
 # each other in the column), with mocap noise up to twice the lab file's and one control
 # period of pose delay in half the runs.
 runs: 1000
 seed: 22
-scenario: config/lab_example.yaml
+scenario: config/safety_lab.yaml
 controller: proposed
-params_file: [config/safety_lab_column.yaml]   # its team in a column 0.6 m apart
 variant: default
 duration: 60.0                # s
 chunk: 50                     # runs per batch
@@ -34,4 +33,4 @@ safety:                       # every follower (docs/paper_notes.md, "Safety fil
   lookahead: 0.05             # m
   rate: 8.0                   # 1/s: tuned on this study (docs/robustness/safety.md)
   sidestep: 4.0               # right-hand tie-break, tuned with it
-  # no walls: the formation of lab_example.yaml itself passes 0.1 m from the arena's y bounds
+  # no walls: the filter's arena rows are tested in test/test_core_safety.py

@@ -63,15 +63,17 @@ def test_scheduled_swap_is_the_formation_the_controller_and_the_error_use():
 
 
 def test_filter_runs_in_the_batch_and_reports():
-    """With safety.enabled the coupled kernel filters: statuses, margins, metrics recorded."""
+    """With safety.enabled the swap keeps min_distance: statuses, margins, metrics recorded."""
     sc = _swap(True)
     member = batch.Member.from_scenario(sc, 'proposed')
-    res = batch.run([member], 12.0, record=True)
+    res = batch.run([member], 25.0, record=True)
     met = res.robot_metrics()
     status = res.series['safety_status']
     assert set(np.unique(status[np.isfinite(status)])) <= {0.0, 1.0, 2.0, 3.0}
     assert np.all(met['safety_filtered_share'] >= 0.0) and np.any(met['safety_filtered_share'] > 0)
     assert np.all(np.isfinite(met['min_pair_distance']))
+    limit = sc.follower_params('follower_1')['safety.min_distance']
+    assert met['min_pair_distance'].min() >= limit     # without the filter: 0.004 m
     assert np.all(np.abs(res.series['u']) <= 24.0)
     finite = np.isfinite(res.series['safety_margin'])
     assert finite.any()
