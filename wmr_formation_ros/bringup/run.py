@@ -314,7 +314,10 @@ def run_team(options, team, env, network, bag=None, stream=sys.stdout):
         # (the followers do not use sim time): the simulator and the followers start
         # first, the leader (whose first reference is latched) once this node matched
         # all their publishers; /clock is subscribed here after that.
-        last = [s for s in team.specs if s.executable in ('virtual_leader', VISUALIZER)]
+        # A lockstep simulator waits for ~/start (below), so there the leader starts with
+        # the others: its import overlaps theirs (issue #21: ~3 s of start-up)
+        late = (VISUALIZER,) if options.lockstep else ('virtual_leader', VISUALIZER)
+        last = [s for s in team.specs if s.executable in late]
         first = [s for s in team.specs if s not in last]
         children = [_start(spec, env, log_dir) for spec in first]
         # every follower's publishers (and the simulator's), where the remaps put them
