@@ -52,14 +52,14 @@ DEFAULTS = {
     'safety.enabled': False,
     'safety.min_distance': 0.5,
     'safety.lookahead': 0.1,
-    'safety.rate': 4.0,
+    'safety.rate': 8.0,
     'safety.share': 0.5,
     'safety.wall_distance': 0.25,
     'safety.arena': [],
     'safety.tracker_alpha': 0.5,
     'safety.tracker_beta': 0.15,
     'safety.range': 5.0,
-    'safety.sidestep': 1.0,
+    'safety.sidestep': 4.0,
     'safety.hold_adaptation': True,
 }
 """Defaults of the ``safety.*`` parameters (the nodes' descriptors use them too)."""
