@@ -32,5 +32,5 @@ safety:                       # every follower (docs/paper_notes.md, "Safety fil
   min_distance: 0.4           # m: the 0.45 x 0.38 m bodies touch at about 0.38 m
   lookahead: 0.05             # m
   rate: 8.0                   # 1/s: tuned on this study (docs/robustness/safety.md)
-  sidestep: 4.0               # right-hand tie-break, tuned with it
+  sidestep: 6.0               # right-hand tie-break, tuned with it
   # no walls: the filter's arena rows are tested in test/test_core_safety.py

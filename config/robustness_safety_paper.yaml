@@ -27,4 +27,4 @@ safety:                       # every follower
   min_distance: 0.9           # m: the robot is 0.8 m between its wheels
   lookahead: 0.1              # m
   rate: 16.0                  # 1/s: this robot brakes hard (24 V); tuned on 100-run subsets
-  sidestep: 4.0
+  sidestep: 6.0

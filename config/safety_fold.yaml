@@ -16,7 +16,7 @@
       min_distance: 0.9             # m, centre to centre (the robot is 0.8 m between its wheels)
       lookahead: 0.1                # m
       rate: 8.0                     # 1/s and the right-hand tie-break: tuned on the study
-      sidestep: 4.0                 # (docs/robustness/safety.md)
+      sidestep: 6.0                 # (docs/robustness/safety.md)
 /virtual_leader:
   ros__parameters:
     leader:

@@ -59,7 +59,7 @@ DEFAULTS = {
     'safety.tracker_alpha': 0.5,
     'safety.tracker_beta': 0.15,
     'safety.range': 5.0,
-    'safety.sidestep': 4.0,
+    'safety.sidestep': 6.0,
     'safety.hold_adaptation': True,
 }
 """Defaults of the ``safety.*`` parameters (the nodes' descriptors use them too)."""
