@@ -23,7 +23,8 @@ import pytest
 from rosbags.rosbag2 import Reader
 from test_ros_no_simulator import start_plant, stop_plant, two_robot_file
 
-from wmr_formation_ros.records.bag import read_info, read_series, read_tracks
+from wmr_formation_ros.core.timing import stamp_ns
+from wmr_formation_ros.records.bag import read_info, read_messages, read_series, read_tracks
 
 # the real-time tier (issue #20): wall-clock DDS timing, `make test-realtime`
 pytestmark = pytest.mark.realtime
@@ -124,12 +125,18 @@ def test_the_bag_holds_the_real_topics_and_the_team_info_names_them(lab_run):
     ext = lab_run['ext']
     index = np.searchsorted(ext['stamps_ns'], series['stamp_ns'])
     assert np.array_equal(ext['stamps_ns'][index], series['stamp_ns'])
-    # a pose the recorder lost (a burst on a loaded machine) is NaN in the series: every
-    # pose the bag holds must be the driver's, and nearly all of them must be there
-    held = np.isfinite(series['pose_measured'][:, :, :2])
-    assert held.mean() > 0.9, held.mean()
-    assert np.allclose(series['pose_measured'][:, :, :2][held],
-                       ext['poses'][index][:, :, :2][held], atol=1e-12)
+    # every pose message in the bag is the driver's own at its stamp (the series holds the
+    # previous pose where the recorder lost one: once at the end of a run on a loaded machine)
+    messages = read_messages(bag)
+    for i, robot in enumerate(ROBOTS):
+        stamps = np.array([stamp_ns(m.header.stamp.sec, m.header.stamp.nanosec)
+                           for _recv, m in messages[POSE.format(robot=robot)]])
+        xy = np.array([[m.pose.position.x, m.pose.position.y]
+                       for _recv, m in messages[POSE.format(robot=robot)]])
+        at = np.searchsorted(ext['stamps_ns'], stamps)
+        assert np.array_equal(ext['stamps_ns'][at], stamps)
+        assert np.allclose(xy, ext['poses'][at][:, i, :2], atol=1e-12)
+    assert np.isfinite(series['pose_measured']).all()
     moving = np.isfinite(series['u']).all(axis=(1, 2)) & (np.abs(series['u']).max(axis=(1, 2))
                                                           > 0.1)
     assert np.count_nonzero(moving) > 200
