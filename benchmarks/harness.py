@@ -42,6 +42,22 @@ def cpu_seconds(pid):
     return (int(fields[11]) + int(fields[12])) / CLK_TCK
 
 
+def team_cpu(team):
+    """CPU seconds of every process of ``team`` by tag (NaN for one that is gone)."""
+    cpu = {}
+    for tag, proc in team.procs.items():
+        try:
+            cpu[tag] = cpu_seconds(proc.pid)
+        except OSError:
+            cpu[tag] = float('nan')
+    return cpu
+
+
+# the plant simulator's lockstep summary line: steps, simulated s, wall s
+LOCKSTEP_SPEED = re.compile(
+    r'lockstep speed: (\d+) steps \(([\d.]+) s simulated\) in ([\d.]+) s wall')
+
+
 def rss_mb(pid):
     """Resident set size of a process (MiB), from /proc/<pid>/status."""
     match = re.search(r'VmRSS:\s+(\d+) kB', Path(f'/proc/{pid}/status').read_text())

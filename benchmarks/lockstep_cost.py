@@ -34,21 +34,10 @@ import sys
 import tempfile
 import time
 
-from harness import cpu_seconds, machine, Team
+from harness import LOCKSTEP_SPEED as SPEED, machine, Team, team_cpu as _cpu
 from wmr_formation_ros.bringup.team import default_followers_per_process
 
-SPEED = re.compile(r'lockstep speed: (\d+) steps \(([\d.]+) s simulated\) in ([\d.]+) s wall')
 STAMP = re.compile(r'^\[\w+\] \[(\d+\.\d+)\] ')
-
-
-def _cpu(team):
-    out = {}
-    for tag, proc in team.procs.items():
-        try:
-            out[tag] = cpu_seconds(proc.pid)
-        except OSError:
-            out[tag] = float('nan')
-    return out
 
 
 def step_cost(n, duration, per_process, executor='events', domain=None):

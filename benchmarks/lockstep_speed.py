@@ -12,24 +12,10 @@ seconds every process used; prints medians over ``--repeat`` runs as markdown.
 
 import argparse
 import json
-import re
 import statistics
 import sys
 
-from harness import cpu_seconds, machine, Team
-
-SPEED = re.compile(r'lockstep speed: (\d+) steps \(([\d.]+) s simulated\) in ([\d.]+) s wall')
-
-
-def sample(team):
-    """CPU seconds of every process of ``team`` (NaN if gone)."""
-    cpu = {}
-    for tag, proc in team.procs.items():
-        try:
-            cpu[tag] = cpu_seconds(proc.pid)
-        except OSError:
-            cpu[tag] = float('nan')
-    return cpu
+from harness import LOCKSTEP_SPEED as SPEED, machine, Team, team_cpu as sample
 
 
 def run_once(n, duration, executor, per_process):
