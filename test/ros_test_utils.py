@@ -181,3 +181,25 @@ def connect_follower(probe, robot, answer_topic):
                      and node.count_publishers(f'/{robot}/{answer_topic}') > 0,
                      30, 'the follower to connect')
     return ref_pub, pose_pub
+
+
+def assert_invalid_configurations(cases, env, timeout=60):
+    """
+    Start one node per ``(executable, ros_args, name)``, all at once.
+
+    Each must exit with status 2 and ``invalid configuration`` naming ``name``.
+    """
+    procs = [subprocess.Popen([sys.executable, '-m', f'wmr_formation_ros.nodes.{exe}',
+                               '--ros-args', *args], env=env, cwd=str(ROOT),
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+             for exe, args, _name in cases]
+    try:
+        for proc, (exe, _args, name) in zip(procs, cases):
+            out, _ = proc.communicate(timeout=timeout)
+            assert proc.returncode == 2, (exe, name, out)
+            assert 'invalid configuration' in out and name in out, (exe, name, out)
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()

@@ -1,14 +1,13 @@
 """One follower_controller process against scripted inputs; parameters; start-up errors."""
 
 import signal
-import subprocess
-import sys
 
 from follower_driver import FollowerDriver
 import numpy as np
 import pytest
 from rcl_interfaces.srv import GetParameters
-from ros_test_utils import output_of, params_files, ProbeNode, ROOT, start_node, stop_nodes
+from ros_test_utils import (assert_invalid_configurations, output_of, params_files, ProbeNode,
+                            start_node, stop_nodes)
 
 from wmr_formation_ros.core.controllers import build_controller
 from wmr_formation_ros.core.geometry import quaternion_roundtrip_yaw
@@ -177,17 +176,4 @@ def test_invalid_startup_parameters_stop_the_node(ros_env):
         ('virtual_leader', [*params_files(None), '-p', 'leader.type:=spiral'],
          "'leader.type'"),
     ]
-    procs = [subprocess.Popen([sys.executable, '-m', f'wmr_formation_ros.nodes.{exe}',
-                               '--ros-args', *args], env=ros_env, cwd=str(ROOT),
-                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-             for exe, args, _ in cases]
-    try:
-        for proc, (exe, _, name) in zip(procs, cases):
-            out, _ = proc.communicate(timeout=30)
-            assert proc.returncode == 2, (exe, out)
-            assert 'invalid configuration' in out and name in out, (exe, out)
-    finally:
-        for proc in procs:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
+    assert_invalid_configurations(cases, ros_env, timeout=30)

@@ -11,15 +11,12 @@ report ``failsafe: neighbour follower_2 ...`` on ``/diagnostics``; good poses ag
 resumes; the rejections are counted there.
 """
 
-import subprocess
-import sys
-
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 import numpy as np
 import pytest
-from ros_test_utils import (connect_follower, output_of, params_files, ProbeNode, ROOT,
-                            start_node, stop_nodes)
+from ros_test_utils import (assert_invalid_configurations, connect_follower, output_of,
+                            params_files, ProbeNode, start_node, stop_nodes)
 from std_msgs.msg import Float64MultiArray
 
 from wmr_formation_ros.core.leader import build_leader
@@ -157,17 +154,5 @@ def test_invalid_safety_and_schedule_parameters_stop_the_node(ros_env):
              (changes('[5.0]', '[1.0, 2.0]', '[0.1]'), 'formation.changes.rho'),
              (['-p', 'safety.arena:=[1.0, 0.0, 0.0, 1.0]'], 'safety.arena'),
              (['-p', f'safety.neighbours:=[{NEIGHBOUR}, {NEIGHBOUR}]'], 'safety.neighbours')]
-    procs = [subprocess.Popen([sys.executable, '-m', 'wmr_formation_ros.nodes.follower_controller',
-                               '--ros-args', *base, *extra], env=ros_env, cwd=str(ROOT),
-                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-             for extra, _name in cases]
-    try:
-        for proc, (_extra, name) in zip(procs, cases):
-            out, _ = proc.communicate(timeout=60)
-            assert proc.returncode == 2, (name, out)
-            assert 'invalid configuration' in out and name in out, (name, out)
-    finally:
-        for proc in procs:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
+    assert_invalid_configurations([('follower_controller', [*base, *extra], name)
+                                   for extra, name in cases], ros_env)
