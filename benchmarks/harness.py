@@ -7,10 +7,12 @@ with SIGINT (then SIGTERM, SIGKILL) by process group
 (:mod:`wmr_formation_ros.bringup.processes`, as the bringup).
 """
 
+import json
 import os
 from pathlib import Path
 import platform
 import re
+import statistics
 import tempfile
 import time
 
@@ -40,6 +42,18 @@ def cpu_seconds(pid):
     text = Path(f'/proc/{pid}/stat').read_text()
     fields = text[text.rindex(')') + 2:].split()
     return (int(fields[11]) + int(fields[12])) / CLK_TCK
+
+
+def write_report(path, report):
+    """Write a benchmark's ``report`` as JSON to ``path`` (nothing when ``path`` is empty)."""
+    if path:
+        with open(path, 'w') as stream:
+            json.dump(report, stream, indent=2)
+
+
+def median_of(runs, key, sub=None):
+    """Median over ``runs`` of ``run[key]`` (or ``run[key][sub]``)."""
+    return statistics.median(r[key][sub] if sub else r[key] for r in runs)
 
 
 def team_cpu(team):

@@ -28,13 +28,13 @@ import json
 import os
 from pathlib import Path
 import re
-import statistics
 import subprocess
 import sys
 import tempfile
 import time
 
-from harness import LOCKSTEP_SPEED as SPEED, machine, Team, team_cpu as _cpu
+from harness import (LOCKSTEP_SPEED as SPEED, machine, median_of, Team, team_cpu as _cpu,
+                     write_report)
 from wmr_formation_ros.bringup.team import default_followers_per_process
 
 STAMP = re.compile(r'^\[\w+\] \[(\d+\.\d+)\] ')
@@ -131,7 +131,7 @@ def main():
         report['step_cost'][n] = runs
 
         def med(key, sub=None):
-            return statistics.median(r[key][sub] if sub else r[key] for r in runs)
+            return median_of(runs, key, sub)
         print(f"| {n} | {runs[0]['processes']} x {runs[0]['per_process']} "
               f"| {med('ms_per_step'):.2f} | {med('realtime_factor'):.2f} "
               f"| {med('cpu_ms_per_step', 'simulator'):.2f} "
@@ -152,9 +152,7 @@ def main():
               f"{r['steps']} steps) + stop {r['stop_s']:.2f} + results and figures "
               f"{r['results_s']:.2f} s; CPU {r['cpu_s']:.1f} s; mean rms_e1 "
               f"{r['mean_rms_e1']:.6f}", flush=True)
-    if args.json:
-        with open(args.json, 'w') as stream:
-            json.dump(report, stream, indent=2)
+    write_report(args.json, report)
 
 
 if __name__ == '__main__':

@@ -11,11 +11,10 @@ seconds every process used; prints medians over ``--repeat`` runs as markdown.
 """
 
 import argparse
-import json
-import statistics
 import sys
 
-from harness import LOCKSTEP_SPEED as SPEED, machine, Team, team_cpu as sample
+from harness import (LOCKSTEP_SPEED as SPEED, machine, median_of, Team, team_cpu as sample,
+                     write_report)
 
 
 def run_once(n, duration, executor, per_process):
@@ -69,14 +68,12 @@ def main():
         report['runs'][n] = runs
 
         def med(key, sub=None):
-            return statistics.median(r[key][sub] if sub else r[key] for r in runs)
+            return median_of(runs, key, sub)
         print(f"| {n} | {med('ms_per_step'):.2f} | {med('realtime_factor'):.2f} "
               f"| {med('cpu_ms_per_step', 'simulator'):.2f} "
               f"| {med('cpu_ms_per_step', 'leader'):.2f} "
               f"| {med('cpu_ms_per_step', 'followers_total'):.2f} |", flush=True)
-    if args.json:
-        with open(args.json, 'w') as stream:
-            json.dump(report, stream, indent=2)
+    write_report(args.json, report)
 
 
 if __name__ == '__main__':

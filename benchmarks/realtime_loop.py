@@ -33,7 +33,7 @@ import statistics
 import sys
 import time
 
-from harness import cpu_seconds, machine, percentile, rss_mb, Team
+from harness import cpu_seconds, machine, percentile, rss_mb, Team, write_report
 import numpy as np
 from wmr_formation_ros.bringup.team import default_followers_per_process
 from wmr_formation_ros.core.simulation import Scenario
@@ -132,9 +132,7 @@ def main():
               f"| {c['simulator']:.1f} | {c['leader']:.1f} "
               f"| {rms['median'] * 1e3:.1f} / {rms['max'] * 1e3:.1f} "
               f"| {m['follower_process_median']:.0f} / {m['simulator']:.0f} |", flush=True)
-    if args.json:
-        with open(args.json, 'w') as stream:
-            json.dump({'machine': facts, 'args': vars(args), 'runs': out}, stream, indent=2)
+    write_report(args.json, {'machine': facts, 'args': vars(args), 'runs': out})
     return 0
 
 

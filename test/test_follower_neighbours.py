@@ -97,16 +97,13 @@ def test_a_near_neighbour_that_cannot_be_known_fails_safe_naming_it(bad):
     t = Team()
     for _ in range(3):
         assert t.step().action is Action.CONTROL
-    if bad == 'frame':
+    rejected = {'frame': {'pose': NEAR, 'frame': 'odom'},
+                'nan': {'pose': None, 'error': 'pose position: non-finite value'}}
+    if bad in rejected:
         t.now += PERIOD
         t.ref(t.now - 2 * MS)
-        assert not t.neighbour('follower_2', NEAR, frame='odom')[0]
-        t.neighbour('follower_3', FAR)
-        d = t.pose()
-    elif bad == 'nan':
-        t.now += PERIOD
-        t.ref(t.now - 2 * MS)
-        assert not t.neighbour('follower_2', None, error='pose position: non-finite value')[0]
+        kw = dict(rejected[bad])
+        assert not t.neighbour('follower_2', kw.pop('pose'), **kw)[0]
         t.neighbour('follower_3', FAR)
         d = t.pose()
     else:   # follower_2 goes silent: stale after pose_timeout
