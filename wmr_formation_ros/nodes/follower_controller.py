@@ -33,7 +33,6 @@ that escapes anyway ends the process after zero voltages (:func:`..ros.runtime.r
 """
 
 from array import array
-from dataclasses import dataclass
 import traceback
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -48,7 +47,6 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from ..core import kernel as K
-from ..core.controllers import build_controller
 from ..core.formation_schedule import ScheduledChanges
 from ..core.safety import SafetyFilter, SafetyOptions, STATUS_NAMES
 from ..core.timing import to_ns, to_s
@@ -66,31 +64,16 @@ from ..ros.runtime import error_message, FormationNode, main_for, write_logs
 from ..ros.specs import follower_specs, MAX_POSE_AGE  # noqa: F401 - MAX_POSE_AGE: re-exported
 from ..supervision import validation as check
 from ..supervision.command_guard import check_joint_names
-from ..supervision.controller_state import reinitialize, transfer_state
+from ..supervision.controller_state import reinitialize
 from ..supervision.neighbours import Neighbours
+from ..supervision.parameter_changes import (apply_change, armed_refusal, build,
+                                             condition_55_lines, plan_change)
 from ..supervision.pose_age import PoseAges
-from ..supervision.supervisor import (Action, changes_formation, FollowerSupervisor, FormationPlan,
-                                      needs_rebuild, SafetyLimits)
+from ..supervision.supervisor import Action, FollowerSupervisor, SafetyLimits
 
 NAME = 'follower_controller'
 DIAGNOSTICS_PERIOD_S = 1.0
 D, B, S = Parameter.Type.DOUBLE, Parameter.Type.BOOL, Parameter.Type.STRING
-
-
-def build(view, rho, theta):
-    """Validate a follower's parameter view and build its controller at ``(rho, theta)``."""
-    warnings = check.check_follower_parameters(view)
-    return build_controller(view, [rho], [theta]), warnings
-
-
-@dataclass(frozen=True)
-class ParameterChange:
-    """An accepted ``set_parameters`` waiting to be applied (validated beforehand)."""
-
-    names: tuple
-    controller: object = None   # the rebuilt controller, None: keep the current one
-    plan: FormationPlan = None  # the formation change, None: no change
-    warnings: tuple = ()
 
 
 class FollowerController(FormationNode):
@@ -107,7 +90,7 @@ class FollowerController(FormationNode):
         self.robot = self.get_namespace().strip('/') or NAME
         rho, theta = float(view['formation.rho']), float(view['formation.theta'])
         self.controller, warnings = build(view, rho, theta)
-        self._warn_55(warnings)
+        write_logs(self.get_logger(), condition_55_lines(warnings))
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.safety = SafetyOptions.from_params(view)
         self.neighbours = self._neighbours(view)
@@ -246,35 +229,20 @@ class FollowerController(FormationNode):
         self._flush()
         return response
 
-    def _warn_55(self, problems):
-        for problem in problems:
-            self.get_logger().warning(f'condition (55) violated (allowed by '
-                                      f"'allow_condition_55_violation'): {problem}")
-
-    # -- parameters ---------------------------------------------------------
+    # -- parameters: plain values to the rules of supervision.parameter_changes --------
     def _validate(self, parameters):
         """Reject a change the validation or the core builders refuse, with the reason."""
         names = tuple(p.name for p in parameters)
         view = self.params.candidate(parameters)
+        c = self.controller
         try:
-            plan = None
-            if changes_formation(names):
-                check.check_follower_parameters(view)   # the target itself
-                plan = self.sup.plan_formation(view['formation.rho'], view['formation.theta'],
-                                               view['formation.transition_time'])
-            new = None
-            if needs_rebuild(names, plan):
-                new, warnings = build(view, self.controller.rho[0], self.controller.theta[0])
-            else:
-                warnings = check.check_follower_parameters(view)
-            self._pending_change = ParameterChange(names, new, plan, tuple(warnings))
+            self._pending_change = plan_change(names, view, c.rho[0], c.theta[0],
+                                               self.sup.plan_formation)
         except (ValueError, KeyError, TypeError) as exc:
             self._pending_change = None
             return SetParametersResult(successful=False, reason=error_message(exc))
         # a valid change may still be refused while armed (safety parameters, a higher limit)
-        reason = check.armed_change_error(
-            self.params.view, {n: view[n] for n in names},
-            allow_gains=self.params.view['allow_live_gain_changes']) if self.sup.armed else None
+        reason = armed_refusal(names, view, self.params.view, self.sup.armed)
         if reason is not None:
             self._pending_change = None
             return SetParametersResult(successful=False, reason=reason)
@@ -286,22 +254,9 @@ class FollowerController(FormationNode):
         self.sup.limits = SafetyLimits.from_view(self.params.view)
         self.quaternion_tolerance = float(self.params.view['quaternion_tolerance'])
         change, self._pending_change = self._pending_change, None
-        if change is None:
-            return
-        self._warn_55(change.warnings)
-        if change.controller is not None:
-            kept = transfer_state(self.controller, change.controller, change.names)
-            self.controller = change.controller
-            self.get_logger().info(f'parameters {list(change.names)} applied '
-                                   f'({"state kept" if kept else "controller restarted"})')
-        plan = change.plan
-        if plan is not None:
-            self.sup.apply_formation(plan)
-            if plan.jump:
-                self.controller.set_formation(plan.rho, plan.theta)
-            else:
-                self.get_logger().info(f'formation -> rho={plan.rho} theta={plan.theta} '
-                                       f'over {plan.duration} s')
+        if change is not None:
+            self.controller, lines = apply_change(change, self.controller, self.sup.schedule)
+            write_logs(self.get_logger(), lines)
 
     # -- inputs: convert, ask the supervisor, act ---------------------------
     def _on_reference(self, msg):

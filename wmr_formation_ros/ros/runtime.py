@@ -32,6 +32,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from .known import warn_undeclared
 from ..interface.executors import EXECUTOR_ENV, EXECUTORS
+from ..supervision.log_lines import LogLevel
 
 CONFIG_ERRORS = (ValueError, KeyError, ParameterException)
 EXIT_CONFIG = 2
@@ -79,13 +80,15 @@ def write_logs(logger, lines):
     """
     Write the ``(level, text)`` lines a ROS-free decision object collected to ``logger``.
 
-    ``error`` and ``warning`` as such, anything else as ``info``; one call site per
-    severity (rclpy caches the severity of a call site).
+    ``level`` is a :class:`~..supervision.log_lines.LogLevel` (a ``StrEnum``: its plain
+    strings ``'error'``/``'warning'``/``'info'`` are equal to it); ``ERROR`` and ``WARNING``
+    as such, anything else as info; one call site per severity (rclpy caches the severity
+    of a call site).
     """
     for level, text in lines:
-        if level == 'error':
+        if level == LogLevel.ERROR:
             logger.error(text)
-        elif level == 'warning':
+        elif level == LogLevel.WARNING:
             logger.warning(text)
         else:
             logger.info(text)

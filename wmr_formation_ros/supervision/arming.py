@@ -108,20 +108,20 @@ class ArmAnswer:
 
 class Arming:
     """
-    Armed or not, the ramp and the pending re-approach of one follower.
+    The voltage ramp and the pending re-approach of one follower.
+
+    Whether it is armed is the supervisor's state (:mod:`.follower_state`); a follower
+    armed at start (``arm_on_start``) has full authority and no re-approach at its first
+    pose, since neither is pending until :meth:`arm` or :meth:`resume`.
 
     Parameters
     ----------
-    armed : bool
-        Armed at start (``arm_on_start``): full authority, no re-approach at the
-        first pose.
     ramp_ns : int
         Length of the voltage ramp after arming, ns (0: none).
 
     """
 
-    def __init__(self, armed, ramp_ns):
-        self.armed = bool(armed)
+    def __init__(self, ramp_ns):
         self.ramp_ns = int(ramp_ns)
         self.ramp_start_ns = None   # stamp of the first controlled pose after ~/arm
         self.ramping = False
@@ -130,14 +130,12 @@ class Arming:
 
     def arm(self):
         """Arm: ramp from the next controlled pose, re-approach from where the robot is."""
-        self.armed = True
         self.ramping = self.ramp_ns > 0
         self.ramp_start_ns = None
         self.pending = 'arming'
 
     def disarm(self):
-        """Disarm (zero voltages until armed again)."""
-        self.armed = False
+        """Disarm: no ramp, no re-approach in progress (zero voltages until armed again)."""
         self.ramping = False
         self.reapproach = None
 

@@ -35,6 +35,7 @@ import math
 
 import numpy as np
 
+from . import log_lines
 from .validation import BurstLog, frame_error, stamp_error
 from ..core.safety import NeighbourTracks
 from ..core.timing import to_s
@@ -95,7 +96,7 @@ class Neighbours:
         return len(self.names)
 
     def take_logs(self):
-        """Return and forget the collected ``(level, text)`` log lines."""
+        """Return and forget the collected :class:`~.log_lines.LogLine` values."""
         logs, self.logs = self.logs, []
         return logs
 
@@ -119,7 +120,7 @@ class Neighbours:
             self.error[j] = error
             self.counts['rejected'] += 1
             if self.logs_by[j].reject(steady_ns):
-                self.logs.append(('warning', f'neighbour pose rejected: {error}'))
+                self.logs.append(log_lines.warning(f'neighbour pose rejected: {error}'))
             return False
         last = self.accepted_ns[j]
         if last is not None and stamp_ns <= last:
@@ -130,7 +131,7 @@ class Neighbours:
         self.tracks.update(j, float(pose[0]), float(pose[1]), float(pose[2]), to_s(stamp_ns))
         self.accepted_ns[j] = int(stamp_ns)
         if self.error[j] is not None or self.was_stale[j]:
-            self.logs.append(('info', f'neighbour {name}: valid poses again'))
+            self.logs.append(log_lines.info(f'neighbour {name}: valid poses again'))
         self.error[j] = None
         self.was_stale[j] = False
         self.logs_by[j].accept()
@@ -181,7 +182,7 @@ class Neighbours:
             if kind == 'stale' and not self.was_stale[j]:
                 self.was_stale[j] = True
                 self.counts['stale'] += 1
-                self.logs.append(('warning', f'neighbour {name}: {why}'))
+                self.logs.append(log_lines.warning(f'neighbour {name}: {why}'))
             last = self.tracks.points[j]
             distance = math.hypot(last[0] - own[0], last[1] - own[1])
             if not distance > o.neighbour_range:   # NaN (never tracked) counts as near

@@ -15,10 +15,16 @@ and answers each with a :class:`Decision`:
 It owns the leader references (:class:`~wmr_formation_ros.core.reference.ReferenceBuffer`),
 the formation schedule (:class:`~wmr_formation_ros.core.formation_schedule.FormationSchedule`,
 runtime changes as :class:`FormationPlan`), the watchdog's deadlines
-(:meth:`FollowerSupervisor.watchdog`), the observer-restart policy and the
-:class:`~wmr_formation_ros.interface.diagnostics.Mode` reported in the diagnostics.  Log lines
-are collected in :attr:`FollowerSupervisor.logs` (``(level, text)``) for the node to
-write.  The rules (docs/hardware.md, issue #5):
+(:meth:`FollowerSupervisor.watchdog`), the observer-restart policy, the follower's state
+(:attr:`FollowerSupervisor.state`, a :class:`~.follower_state.FollowerState`: its authority
+``DISARMED``/``ARMED``/``FAULTED`` and its inputs ``WAITING``/``FAILSAFE``/``READY``; the
+states and transitions are tabulated in :mod:`.follower_state`; ``armed``, ``ready``,
+``failsafe`` and ``faulted`` are read-only views of it) and the
+:class:`~wmr_formation_ros.interface.diagnostics.Mode` reported in the diagnostics (the
+newest event's).  Log lines are collected in :attr:`FollowerSupervisor.logs`
+(:class:`~.log_lines.LogLine`: a :class:`~.log_lines.LogLevel` and the text) for the node
+to write.  The parameter-change rules are :mod:`.parameter_changes`.  The rules
+(docs/hardware.md, issue #5):
 
 * a pose or reference that cannot be trusted (:mod:`.validation`) is answered with
   zero voltages and a warning once per burst (:class:`~.validation.BurstLog`);
@@ -65,33 +71,20 @@ from enum import Enum
 
 import numpy as np
 
+from . import follower_state as fs
+from . import log_lines
 from . import validation as check
 from .arming import ArmAnswer, Arming
+from .parameter_changes import (apply_formation, changes_formation,  # noqa: F401 - re-exported
+                                FORMATION_KEYS, FormationPlan, needs_rebuild, plan_formation,
+                                SCHEDULE_KEYS)
 from ..core.formation_schedule import FormationSchedule
 from ..core.reference import ReferenceBuffer
 from ..core.timing import step_seconds, to_ns, to_s
 from ..interface.diagnostics import Mode
 
-FORMATION_KEYS = ('formation.rho', 'formation.theta')
-SCHEDULE_KEYS = FORMATION_KEYS + ('formation.transition_time',)
 THROTTLE_S = 5.0              # a continuing burst of rejections is reported again after this
 WATCHDOG_MAX_NS = 100_000_000  # longest watchdog sleep while poses and references arrive
-
-
-def changes_formation(names):
-    """Return whether a parameter change of ``names`` changes the formation vector."""
-    return any(name in FORMATION_KEYS for name in names)
-
-
-def needs_rebuild(names, plan):
-    """
-    Return whether a parameter change of ``names`` needs a new controller.
-
-    A change of the formation vector alone (with its ``plan``, or of the transition
-    time) is applied by the schedule; anything else rebuilds the controller (its
-    state is carried over, :mod:`.controller_state`).
-    """
-    return plan is None or any(name not in SCHEDULE_KEYS for name in names)
 
 
 class Action(Enum):
@@ -150,22 +143,6 @@ class SafetyLimits:
 
 
 @dataclass(frozen=True)
-class FormationPlan:
-    """A runtime change of the formation vector: at once (``jump``) or smooth."""
-
-    rho: float
-    theta: float
-    coeffs: np.ndarray = None   # (6, 2) quintic of the smooth change, None: jump
-    t0: float = None            # s, start of the change (stamp of the last pose)
-    duration: float = None      # s
-
-    @property
-    def jump(self):
-        """Whether the formation is set at once (nothing controlled yet)."""
-        return self.coeffs is None
-
-
-@dataclass(frozen=True)
 class WatchdogTick:
     """What one watchdog call decided."""
 
@@ -215,7 +192,7 @@ class FollowerSupervisor:
         self.reference_error = None   # why the newest reference was rejected
         self.prev_stamp = None        # stamp of the last controlled pose
         self.pending = None           # lockstep: (stamp_ns, pose) waiting for its reference
-        self.failsafe = None          # reason of the current fail-safe, None when running
+        self.state = fs.start(armed)  # authority and inputs (follower_state)
         self.needs_restart = False    # restart the observer at the next controlled pose
         self.started = False          # the controller has run at least one step
         self.last_pose_rx = self.last_accept_rx = self.last_ref_rx = int(now_ns)
@@ -227,20 +204,32 @@ class FollowerSupervisor:
         self.mode_changed = False
         self.watchdog_ns = limits.period_ns // 2
         self.logs = []
-        self.arming = Arming(armed, limits.ramp_ns)
-        self.ready = False            # newest pose and reference passed every check
-        self.faulted = None           # latched fault (reason), cleared by arm()
+        self.arming = Arming(limits.ramp_ns)
         self.publisher_error = None   # more than one publisher on /leader/reference
-        self.failsafe_since = None    # node time the current fail-safe began
-        self.disarm_reason = None     # why the follower was disarmed (reported until armed)
         self.team_stopped = False     # /team/estop is true: arming is refused
         self.leader_seen = self.leader_gone = False   # reference publisher seen / left
         if not armed:
             self.mode, self.message = Mode.WAITING, 'waiting: no pose yet (disarmed)'
 
+    # -- the state (follower_state) ------------------------------------------
+    @property
+    def failsafe(self):
+        """Reason of the current fail-safe (inputs ``FAILSAFE``), None otherwise."""
+        return self.state.failsafe
+
+    @property
+    def ready(self):
+        """Whether the newest pose and reference passed every check (inputs ``READY``)."""
+        return self.state.ready
+
+    @property
+    def faulted(self):
+        """Reason of the latched fault (authority ``FAULTED``), None otherwise."""
+        return self.state.faulted
+
     # -- reporting -----------------------------------------------------------
     def take_logs(self):
-        """Return and forget the collected ``(level, text)`` log lines."""
+        """Return and forget the collected :class:`~.log_lines.LogLine` values."""
         logs, self.logs = self.logs, []
         return logs
 
@@ -254,23 +243,20 @@ class FollowerSupervisor:
         self.mode, self.message = mode, message
 
     def _enter_failsafe(self, reason, steady_ns, now_ns):
-        if self.failsafe is None or self.failsafe_since is None:
-            self.failsafe_since = now_ns
-        self.failsafe = reason
-        self.ready = False
+        self.state = fs.reject(self.state, reason, now_ns)
         self._check_resume_window(now_ns)
         if self.pose_log.reject(steady_ns):
-            self.logs.append(('warning', f'fail-safe: {reason}; publishing zero voltages'))
+            self.logs.append(log_lines.warning(f'fail-safe: {reason}; publishing zero voltages'))
         if self.faulted is None:   # a latched fault stays the reported mode
             self._set_mode(Mode.FAILSAFE, f'failsafe: {reason}')
 
     def _check_resume_window(self, now_ns):
         """Disarm an armed, started follower whose fail-safe outlasted ``resume_window``."""
-        window = self.limits.resume_window_ns
-        if window is None or not self.started or not self.arming.armed \
-                or self.failsafe is None or self.failsafe_since is None:
+        window, state = self.limits.resume_window_ns, self.state
+        if window is None or not self.started or not state.armed \
+                or state.failsafe is None or state.since_ns is None:
             return
-        lasted = now_ns - self.failsafe_since
+        lasted = now_ns - state.since_ns
         if lasted > window:
             self.disarm(f'fail-safe ({self.failsafe}) lasted {to_s(lasted):.2f} s, longer '
                         f'than resume_window ({to_s(window):g} s)')
@@ -297,15 +283,15 @@ class FollowerSupervisor:
         if error is not None:
             self.reference_error = error
             if self.ref_log.reject(steady_ns):
-                self.logs.append(('warning', f'reference rejected: {error}'))
+                self.logs.append(log_lines.warning(f'reference rejected: {error}'))
             return self._flush_pending(now_ns, steady_ns)
         stale = self._take_reference(stamp_ns, ref, now_ns)
         if stale is not None:
             if self.ref_log.reject(steady_ns):
-                self.logs.append(('warning', f'reference ignored: {stale}'))
+                self.logs.append(log_lines.warning(f'reference ignored: {stale}'))
             return IGNORE
         if self.ref_log.accept():
-            self.logs.append(('info', 'valid leader reference again'))
+            self.logs.append(log_lines.info('valid leader reference again'))
         self.reference_error = None
         self.last_ref_rx = now_ns
         if leader_ns is not None:
@@ -397,12 +383,12 @@ class FollowerSupervisor:
                 # a new leader time line: the scheduled changes start over
                 self.changes.reset()
                 self.schedule.jump(*self.initial_formation)
-            if self.started and restarted and self.arming.armed:
+            if self.started and restarted and self.state.armed:
                 # a restarted (or reset) leader: nobody asked the team to drive again
                 self.disarm(f'leader restarted ({jump})')
             elif self.started:   # before the first control there is nothing to jump from
                 self.arming.jumped(jump)
-                self.logs.append(('warning', f'{jump}: re-approaching smoothly'))
+                self.logs.append(log_lines.warning(f'{jump}: re-approaching smoothly'))
         return self.references.add(stamp_ns, ref)
 
     def _gate(self, stamp_ns, pose, now_ns, steady_ns):
@@ -415,26 +401,26 @@ class FollowerSupervisor:
             if gate.failsafe is not None:
                 return self._zero(stamp_ns, gate.failsafe, now_ns, steady_ns)
             if gate.waiting is not None:   # not ready: no control, no arming
-                self.ready = False
+                self.state = fs.wait(self.state)
                 self.last_zero_or_control = now_ns
                 self._set_mode(Mode.WAITING, f'waiting: {gate.waiting}')
                 return Decision(Action.ZERO, stamp_ns, reason=gate.waiting)
             points = gate.points
-        self.ready = True
-        self._check_resume_window(now_ns)
-        if self.faulted is None and self.arming.armed:
-            return self._control(stamp_ns, pose, now_ns, points)
+        self._check_resume_window(now_ns)   # the fail-safe that ends here may have lasted
+        if self.state.armed:
+            return self._control(stamp_ns, pose, now_ns, points)   # accepts the inputs
         # disarmed or faulted: zero voltages, the time line advances, the observer
         # restarts when control begins again
         if self.failsafe is not None and self.faulted is None:
-            self.logs.append(('info', f'inputs valid again after fail-safe ({self.failsafe})'))
-        self.failsafe = self.failsafe_since = None
+            self.logs.append(log_lines.info(f'inputs valid again after fail-safe '
+                                            f'({self.failsafe})'))
+        self.state = fs.accept(self.state)
         self.pose_log.accept()
         self.prev_stamp = stamp_ns
         self.last_accept_rx = self.last_zero_or_control = now_ns
         self.needs_restart = True
         if self.faulted is None:
-            why = f' ({self.disarm_reason})' if self.disarm_reason else ''
+            why = f' ({self.state.reason})' if self.state.reason else ''
             ask = 'team stop active' if self.team_stopped else 'call ~/arm'
             self._set_mode(Mode.DISARMED, f'disarmed{why}: ready, {ask}')
         return Decision(Action.ZERO, stamp_ns, reason='disarmed' if self.faulted is None
@@ -462,16 +448,16 @@ class FollowerSupervisor:
                                              self.limits.reapproach_speed,
                                              self.limits.period_ns)
         if started is not None:
-            self.logs.append(('info', f're-approach ({started}) over '
-                              f'{to_s(self.arming.reapproach.duration_ns):.2f} s'))
+            self.logs.append(log_lines.info(f're-approach ({started}) over '
+                                            f'{to_s(self.arming.reapproach.duration_ns):.2f} s'))
         if self.failsafe is not None:
-            self.logs.append(('info', f'resumed control after fail-safe ({self.failsafe})'
-                              + ('; observer re-initialised' if dt == 0.0 else '')))
+            self.logs.append(log_lines.info(f'resumed control after fail-safe ({self.failsafe})'
+                                            + ('; observer re-initialised' if dt == 0.0 else '')))
         self.started = True
         self.prev_stamp = stamp_ns
         self.last_accept_rx = self.last_zero_or_control = now_ns
         self.pose_log.accept()
-        self.failsafe = self.failsafe_since = None
+        self.state = fs.accept(self.state)
         self.needs_restart = False
         return Decision(Action.CONTROL, stamp_ns, pose, ref, dt, restart, float(q[0]),
                         float(q[1]), rates, authority=self.arming.authority(stamp_ns),
@@ -498,13 +484,13 @@ class FollowerSupervisor:
         try:
             started = tuple(self.changes.apply_due(shifted, to_s(leader)))
         except ValueError as exc:
-            self.logs.append(('error', f'scheduled formation change refused: {exc}'))
+            self.logs.append(log_lines.error(f'scheduled formation change refused: {exc}'))
             return ()
         for k in started:
-            self.logs.append(('info', f'formation change {k} (formation.changes, at leader time '
-                              f'{self.changes.times[k]:g} s) -> rho={self.changes.rho[k]:g} '
-                              f'theta={self.changes.theta[k]:g} over '
-                              f'{self.changes.duration:g} s'))
+            self.logs.append(log_lines.info(
+                f'formation change {k} (formation.changes, at leader time '
+                f'{self.changes.times[k]:g} s) -> rho={self.changes.rho[k]:g} '
+                f'theta={self.changes.theta[k]:g} over {self.changes.duration:g} s'))
         return started
 
     def controlled(self, u_commanded, limit):
@@ -521,8 +507,8 @@ class FollowerSupervisor:
     # -- arming and faults ---------------------------------------------------
     @property
     def armed(self):
-        """Whether the follower may command voltages."""
-        return self.arming.armed and self.faulted is None
+        """Whether the follower may command voltages (authority ``ARMED``)."""
+        return self.state.armed
 
     def arm(self):
         """Arm (``~/arm``): refused with the reason unless ready; clears a fault."""
@@ -534,25 +520,25 @@ class FollowerSupervisor:
         if not self.ready:
             why = self.failsafe or self.publisher_error or self.message
             return ArmAnswer(False, f'not ready to arm: {why}')
-        cleared, self.faulted = self.faulted, None
-        self.disarm_reason = None
+        cleared = self.faulted
+        self.state = fs.arm(self.state)
         self.arming.ramp_ns = self.limits.ramp_ns
         self.arming.arm()
         self.needs_restart = True
         ramp = f'voltage ramp over {to_s(self.limits.ramp_ns):g} s'
-        self.logs.append(('info', f'armed ({ramp}'
-                          + (f'; fault cleared: {cleared}' if cleared else '') + ')'))
+        cleared_text = f'; fault cleared: {cleared}' if cleared else ''
+        self.logs.append(log_lines.info(f'armed ({ramp}{cleared_text})'))
         self._set_mode(Mode.RUNNING, f'running: armed, {ramp}')
         return ArmAnswer(True, f'armed, {ramp}', reset_controller=cleared is not None)
 
     def disarm(self, reason='~/disarm'):
         """Disarm: zero voltages from the next pose on until armed again."""
-        was = self.arming.armed
+        was = self.state.armed
+        self.state = fs.disarm(self.state, reason)
         self.arming.disarm()
         self.needs_restart = True
         if was:
-            self.disarm_reason = reason
-            self.logs.append(('warning', f'disarmed: {reason}; zero voltages until ~/arm'))
+            self.logs.append(log_lines.warning(f'disarmed: {reason}; zero voltages until ~/arm'))
         if self.faulted is None:
             self._set_mode(Mode.DISARMED, f'disarmed: {reason}')
         return ArmAnswer(True, 'disarmed' if was else 'already disarmed')
@@ -569,9 +555,9 @@ class FollowerSupervisor:
         stopped = bool(stopped)
         was_armed = self.armed
         if stopped and not self.team_stopped:
-            self.logs.append(('warning', 'team stop (/team/estop)'))
+            self.logs.append(log_lines.warning('team stop (/team/estop)'))
         elif not stopped and self.team_stopped:
-            self.logs.append(('info', 'team stop released (/team/estop false): call ~/arm'))
+            self.logs.append(log_lines.info('team stop released (/team/estop false): call ~/arm'))
         self.team_stopped = stopped
         if stopped:
             self.disarm('team stop (/team/estop)')
@@ -579,11 +565,11 @@ class FollowerSupervisor:
 
     def fault(self, reason):
         """Latch a fault: zero voltages, mode ``fault`` (ERROR), disarmed."""
-        self.faulted = reason
+        self.state = fs.fault(self.state, reason)
         self.arming.disarm()
         self.needs_restart = True
-        self.logs.append(('error', f'fault: {reason}; publishing zero voltages, disarmed '
-                          '(call ~/arm to clear)'))
+        self.logs.append(log_lines.error(f'fault: {reason}; publishing zero voltages, '
+                                         'disarmed (call ~/arm to clear)'))
         self._set_mode(Mode.FAULT, f'fault: {reason}')
 
     def reference_publishers(self, count, steady_ns, now_ns=None):
@@ -599,24 +585,21 @@ class FollowerSupervisor:
             self.leader_seen = True
             if self.leader_gone:
                 self.leader_gone = False
-                if self.started and self.arming.armed:
+                if self.started and self.state.armed:
                     self.disarm('leader restarted (its reference publisher left and came '
                                 'back)')
         if count > 1:
             error = f'{count} publishers on /leader/reference (one leader expected)'
             if error != self.publisher_error:
                 self.publisher_error = error
-                self.ready = False
-                self.logs.append(('error', f'{error}: failing safe until one remains'))
+                self.state = fs.reject(self.state, error, now_ns)
+                self.logs.append(log_lines.error(f'{error}: failing safe until one remains'))
                 if self.faulted is None:
                     self._set_mode(Mode.FAILSAFE, f'failsafe: {error}')
-                    if self.failsafe is None:
-                        self.failsafe_since = now_ns
-                    self.failsafe = error
             return
         if self.publisher_error is not None:
-            self.logs.append(('info', f'one publisher on /leader/reference again '
-                              f'(was: {self.publisher_error})'))
+            self.logs.append(log_lines.info(f'one publisher on /leader/reference again '
+                                            f'(was: {self.publisher_error})'))
             self.publisher_error = None
             self.references = ReferenceBuffer()   # may hold samples of both leaders
             self.arming.jumped('a second leader left')
@@ -666,25 +649,14 @@ class FollowerSupervisor:
         """
         Plan a change to ``(rho, theta)`` over ``duration`` s; ValueError if unusable.
 
-        Before the first controlled pose the change is a jump; afterwards a smooth
-        (quintic) change starting at the last pose stamp, whose whole path is
-        validated (:func:`~.validation.check_formation_path`).  Changes nothing.
+        :func:`~.parameter_changes.plan_formation` from the last controlled pose (a jump
+        before the first one).  Changes nothing.
         """
-        rho, theta = float(rho), float(theta)
-        if self.prev_stamp is None:
-            return FormationPlan(rho, theta)
-        duration = float(duration)
-        t0 = to_s(self.prev_stamp)
-        coeffs = self.schedule.plan(rho, theta, t0, duration)
-        check.check_formation_path(FormationSchedule.path(coeffs, duration))
-        return FormationPlan(rho, theta, coeffs, t0, duration)
+        return plan_formation(self.schedule, self.prev_stamp, rho, theta, duration)
 
     def apply_formation(self, plan):
-        """Install a :class:`FormationPlan` (the node sets a jump on its controller)."""
-        if plan.jump:
-            self.schedule.jump(plan.rho, plan.theta)
-        else:
-            self.schedule.apply(plan.coeffs, plan.rho, plan.theta, plan.t0, plan.duration)
+        """Install a :class:`~.parameter_changes.FormationPlan` (a jump or a smooth change)."""
+        apply_formation(self.schedule, plan)
 
 
 class _ShiftedSchedule:
