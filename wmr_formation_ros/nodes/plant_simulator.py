@@ -37,6 +37,12 @@ received from it after that (steady clock), and the **missed control periods**:
 periods in which no voltage message of the robot arrived before the next pose
 was published; plus the actual tick periods.  Counting starts ``stats_skip`` s
 after every robot answered once (discovery is over).
+
+:class:`RealtimePlantSimulator` and :class:`LockstepPlantSimulator` share
+:class:`PlantSimulatorBase` (parameters, world, topics, pose publishing, record) and
+wire only their own stepping; :func:`make_simulator` constructs the one that parameter
+``mode`` names.  Their decisions (command hold, time-out and braking, the lockstep
+start and give-up) are ROS-free: :mod:`..supervision.plant_supervisor`.
 """
 
 import math
@@ -47,6 +53,7 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 import numpy as np
 from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64MultiArray
@@ -59,31 +66,53 @@ from ..interface import contract
 from ..interface.diagnostics import ERROR
 from ..interface.record import Recorder
 from ..ros import qos
-from ..ros.conversions import (clock_msg, msg_to_reference, msg_to_voltages, odometry_msg,
-                               pose_to_msg, reference_leader_ns)
+from ..ros.conversions import (clock_msg, msg_to_reference, odometry_msg, pose_to_msg,
+                               reference_leader_ns)
 from ..ros.graph_report import QoSReports, status_array
 from ..ros.parameters import ParameterSet, Spec
 from ..ros.runtime import FormationNode, main_for
 from ..ros.specs import simulator_specs
-from ..supervision.lockstep import (Evidence, EXIT_STALLED, LockstepStepper,
-                                    silence_report)
+from ..supervision.lockstep import EXIT_STALLED, LockstepStepper
 from ..supervision.loop_stats import LoopStats
-from ..supervision.validation import BurstLog, clamp_voltages
+from ..supervision.plant_supervisor import (CommandHold, Connection, LockstepStart, speed_line,
+                                            stall_report, Start)
 
 NAME = 'plant_simulator'
 MODES = ('realtime', 'lockstep')
-D, S = Parameter.Type.DOUBLE, Parameter.Type.STRING
 
 
-class PlantSimulator(FormationNode):
-    """Simulates the team and bridges it to the pose/voltage topics."""
+class PlantSimulatorBase(FormationNode):
+    """
+    What both modes share: parameters, world, topics, pose publishing, the record.
+
+    A subclass sets :attr:`MODE` and wires its own stepping; it answers each valid or
+    rejected command in :meth:`_answered`.
+    """
+
+    MODE = None   # 'realtime' | 'lockstep', the subclass's value of parameter 'mode'
 
     def __init__(self):
         super().__init__(NAME)
+        view = self._declare_parameters()
+        self.hold = CommandHold(self.robots, view['voltage_limit'], view['command_timeout'])
+        self.world = World(view, self.initial_poses)
+        self.frame, self.duration = view['world_frame'], float(view['duration'])
+        self.period_ns = to_ns(view['control_period'])
+        self.record_path = view['record_path']
+        self.recorder = Recorder(self.robots, self.MODE) if self.record_path else None
+        self.stats = None   # real time: the LoopStats of stats_path
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._create_topics()
+        self.create_timer(1.0, self._publish_diagnostics, clock=self.steady)
+        self.get_logger().info(f'{self.MODE} simulation of {self.robots}')
+
+    def _declare_parameters(self):
+        """Declare and check the parameters; set ``robots``, ``initial_poses``; the view."""
         self.params = ParameterSet(self, simulator_specs())
         view = self.params.view
-        if view['mode'] not in MODES:
-            raise ValueError(f"parameter 'mode' must be one of {MODES}, not {view['mode']!r}")
+        if view['mode'] != self.MODE:
+            raise ValueError(f"parameter 'mode' must be {self.MODE!r} for "
+                             f"{type(self).__name__} (one of {MODES}), not {view['mode']!r}")
         self.robots = list(view['robots'])
         if not self.robots or len(set(self.robots)) != len(self.robots):
             raise ValueError("parameter 'robots' must be a non-empty list of unique names")
@@ -98,26 +127,11 @@ class PlantSimulator(FormationNode):
             if pose.shape != (3,) or not np.all(np.isfinite(pose)):
                 raise ValueError(f"parameter 'initial_poses.{r}' must be 3 finite numbers")
             poses.append(pose)
-        if not view['command_timeout'] > 0.0:
-            raise ValueError("parameter 'command_timeout' must be positive, "
-                             f"got {view['command_timeout']}")
-        self.world = World(view, np.array(poses))
-        if view['mode'] == 'lockstep':   # load the plant kernel now, not in step 0 (throwaway)
-            World(view, np.array(poses)).advance(np.zeros((len(poses), 2)),
-                                                 view['control_period'])
-        self.limit = float(view['voltage_limit'])
-        self.command_timeout_ns = to_ns(view['command_timeout'])
-        self.frame = view['world_frame']
-        self.mode = view['mode']
-        self.period_ns = to_ns(view['control_period'])
-        self.duration = float(view['duration'])
-        self.record_path = view['record_path']
-        self.recorder = Recorder(self.robots, self.mode) if self.record_path else None
-        n = len(self.robots)
-        self.u_hold = np.zeros((n, 2))
-        self.last_command_ns = [None] * n     # node clock of each robot's last valid command
-        self.logs = [BurstLog(1.0) for _ in range(n)]
-        self.braking = [False] * n
+        self.initial_poses = np.array(poses)
+        return view
+
+    def _create_topics(self):
+        """Per robot pose and ground-truth publishers and the command subscriptions."""
         self.pose_msgs = [pose_to_msg((0.0, 0.0, 0.0), 0, self.frame) for _ in self.robots]
         self.pose_pubs = [
             self.create_publisher(PoseStamped, f'{r}/{contract.POSE.name}', qos.POSE)
@@ -129,7 +143,7 @@ class PlantSimulator(FormationNode):
         self.diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS.name,
                                               qos.DIAGNOSTICS)
         self.qos_reports = QoSReports(self, f'{NAME}: QoS', NAME, self._publish_diagnostics)
-        lockstep = view['mode'] == 'lockstep'
+        lockstep = self.MODE == 'lockstep'
         commands = contract.requested(contract.WHEEL_VOLTAGES, lockstep)
         self.voltage_subs = [
             self.create_subscription(
@@ -143,29 +157,6 @@ class PlantSimulator(FormationNode):
                 MultiDOFJointTrajectory, contract.REFERENCE.name, self._on_reference,
                 **self.qos_reports.subscription_kwargs(contract.requested(contract.REFERENCE,
                                                                           lockstep)))
-        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.stats = LoopStats(n, view['stats_skip']) \
-            if view['stats_path'] and self.mode == 'realtime' else None
-        self.wall_start = None
-        self.stepper = None
-        if self.mode == 'lockstep':
-            self.stepper = LockstepStepper(n, self.period_ns,
-                                           int(round(self.duration * 1e9 / self.period_ns)),
-                                           to_ns(view['lockstep_timeout']),
-                                           give_up_ns=to_ns(view['lockstep_give_up']))
-            self.diag_values = {}     # robot: key values of its last /diagnostics status
-            self.diag_sub = None      # subscribed only once a step is late (no cost before)
-            self.clock_pub = self.create_publisher(ClockMsg, contract.CLOCK.name, qos.CLOCK_PUB)
-            self.started = False
-            self.start_requested = bool(self.params.view['autostart'])
-            self.create_service(Trigger, '~/start', self._on_start)
-            self.create_timer(0.02, self._watch, clock=self.steady)
-        else:
-            self.t0_ns = None
-            self.last_ns = None
-            self.create_timer(1.0 / view['rate'], self._on_realtime_tick)
-        self.create_timer(1.0, self._publish_diagnostics, clock=self.steady)
-        self.get_logger().info(f'{self.mode} simulation of {self.robots}')
 
     def _publish_diagnostics(self):
         """Publish the QoS refusals on ``/diagnostics`` (the simulator reports nothing else)."""
@@ -176,21 +167,20 @@ class PlantSimulator(FormationNode):
             self.diag_pub.publish(msg)
 
     # -- inputs -------------------------------------------------------------
+    def _command_ns(self):
+        """Node clock a command's time-out runs from (None: no time-out)."""
+        return None
+
     def _on_voltages(self, i, msg):
-        try:
-            self.u_hold[i] = clamp_voltages(msg_to_voltages(msg), self.limit)
-            if self.stepper is None:   # the command time-out of real time (not lockstep)
-                self.last_command_ns[i] = self.get_clock().now().nanoseconds
-            self.braking[i] = False
-            self.logs[i].accept()
-            if self.stats is not None:
-                self.stats.answer(i)
-        except ValueError as exc:
-            if self.logs[i].reject(self.steady.now().nanoseconds):
-                self.get_logger().warning(f'{self.robots[i]}: {exc}; braking (zero voltages)')
-            self.u_hold[i] = 0.0
-        if self.stepper is not None and self.stepper.answered(i):
-            self._advance_lockstep()
+        reason = self.hold.command(i, msg.data, self._command_ns())
+        if reason is not None:
+            warning = self.hold.rejection_warning(i, reason, self.steady.now().nanoseconds)
+            if warning is not None:
+                self.get_logger().warning(warning)
+        self._answered(i, reason is None)
+
+    def _answered(self, i, accepted):
+        """Robot ``i`` sent a command (``accepted``: valid, now held); the mode's reaction."""
 
     def _on_reference(self, msg):
         try:
@@ -230,19 +220,101 @@ class PlantSimulator(FormationNode):
                                                         f'{robot}/base_link'))
         return measured
 
-    # -- lockstep -----------------------------------------------------------
-    def _connected(self):
-        """Return whether every follower, a /clock listener and the leader are matched."""
-        return (all(p.get_subscription_count() > 0 for p in self.pose_pubs)
-                and all(s.get_publisher_count() > 0 for s in self.voltage_subs)
-                and self.clock_pub.get_subscription_count() > 0
-                and self.count_publishers(contract.REFERENCE.name) > 0)
+    def on_exit(self):
+        """Write the record, if asked for."""
+        if self.recorder is not None:
+            self.recorder.save(self.record_path)
+            self.get_logger().info(f'record of {len(self.recorder.rows)} steps written to '
+                                   f'{self.record_path}')
+
+
+class RealtimePlantSimulator(PlantSimulatorBase):
+    """``mode: realtime``: a wall-clock timer integrates the plant over the elapsed time."""
+
+    MODE = 'realtime'
+
+    def __init__(self):
+        super().__init__()
+        view = self.params.view
+        self.stats = LoopStats(len(self.robots), view['stats_skip']) \
+            if view['stats_path'] else None
+        self.t0_ns = self.last_ns = None   # node clock of the first and the previous tick
+        self.create_timer(1.0 / view['rate'], self._on_tick)
+
+    def _command_ns(self):
+        return self.get_clock().now().nanoseconds
+
+    def _answered(self, i, accepted):
+        if accepted and self.stats is not None:
+            self.stats.answer(i)
+
+    def _on_tick(self):
+        if self.stats is not None:
+            self.stats.tick()
+        now = self.get_clock().now().nanoseconds
+        for warning in self.hold.expire(now):
+            self.get_logger().warning(warning)
+        if self.t0_ns is None:
+            self.t0_ns = self.last_ns = now
+        else:
+            dt = step_seconds(now, self.last_ns)
+            p, v = self.world.plant.p.copy(), self.world.plant.v.copy()
+            applied = self.world.advance(self.hold.u, dt)
+            if self.recorder is not None:
+                self.recorder.add(to_s(self.last_ns - self.t0_ns), self.last_ns, p, v,
+                                  self.measured, applied)
+            self.last_ns = now
+        if self.duration > 0.0 and step_seconds(now, self.t0_ns) >= self.duration:
+            self.get_logger().info(f'duration {self.duration} s reached')
+            self.finish(0)
+            return
+        self.measured = self._publish(now)
+
+    def on_exit(self):
+        """Write the statistics and the record, if asked for."""
+        if self.stats is not None:
+            self.stats.save(self.params.view['stats_path'], self.robots)
+        super().on_exit()
+
+
+class LockstepPlantSimulator(PlantSimulatorBase):
+    """``mode: lockstep``: ``/clock`` and the poses of step ``k``, then the voltages."""
+
+    MODE = 'lockstep'
+
+    def __init__(self):
+        super().__init__()
+        view = self.params.view
+        # load the plant kernel now, not in step 0 (a throwaway world)
+        World(view, self.initial_poses).advance(np.zeros((len(self.robots), 2)),
+                                                view['control_period'])
+        self.stepper = LockstepStepper(len(self.robots), self.period_ns,
+                                       int(round(self.duration * 1e9 / self.period_ns)),
+                                       to_ns(view['lockstep_timeout']),
+                                       give_up_ns=to_ns(view['lockstep_give_up']))
+        self.start = LockstepStart(self.stepper, view['autostart'])
+        self.wall_start = None    # perf_counter at step 0
+        self.diag_values = {}     # robot: key values of its last /diagnostics status
+        self.diag_sub = None      # subscribed only once a step is late (no cost before)
+        self.clock_pub = self.create_publisher(ClockMsg, contract.CLOCK.name, qos.CLOCK_PUB)
+        self.create_service(Trigger, '~/start', self._on_start)
+        self.create_timer(0.02, self._watch, clock=self.steady)
+
+    def _answered(self, i, accepted):
+        if self.stepper.answered(i):   # a rejected command answers too (the robot brakes)
+            self._advance()
+
+    def _connection(self):
+        """Return what the simulator sees of its team in the graph now."""
+        return Connection(tuple(p.get_subscription_count() > 0 for p in self.pose_pubs),
+                          tuple(s.get_publisher_count() > 0 for s in self.voltage_subs),
+                          self.clock_pub.get_subscription_count() > 0
+                          and self.count_publishers(contract.REFERENCE.name) > 0)
 
     def _on_start(self, _request, response):
         """``~/start``: allow the lockstep run to take step 0 once the team is connected."""
         response.success = True   # idempotent, as the leader's: a caller may repeat it
-        response.message = 'already running' if self.started else 'starting when connected'
-        self.start_requested = True
+        response.message = self.start.request()
         return response
 
     def _on_diagnostics(self, msg):
@@ -258,38 +330,18 @@ class PlantSimulator(FormationNode):
             self.diag_sub = self.create_subscription(DiagnosticArray, contract.DIAGNOSTICS.name,
                                                      self._on_diagnostics, qos.DIAGNOSTICS)
 
-    def _leader_connected(self):
-        return (self.clock_pub.get_subscription_count() > 0
-                and self.count_publishers(contract.REFERENCE.name) > 0)
-
-    def _give_up(self, silent, starting=False):
+    def _give_up(self, silent, connection=None, starting=False):
         """End the lockstep run: one error line naming the silent followers, exit 3."""
-        evidence = [Evidence(self.pose_pubs[i].get_subscription_count() > 0,
-                             self.voltage_subs[i].get_publisher_count() > 0,
-                             self.diag_values.get(r)) for i, r in enumerate(self.robots)]
-        self.get_logger().error(silence_report(
-            self.robots, silent, evidence, self.stepper.k, self.stepper.stamp_ns,
-            self.stepper.give_up_ns, self._leader_connected(), starting))
+        self.get_logger().error(stall_report(self.robots, silent,
+                                             connection or self._connection(),
+                                             self.diag_values, self.stepper, starting))
         self._log_speed()
         self.finish(EXIT_STALLED)
 
     def _watch(self):
         now = self.steady.now().nanoseconds
-        if not self.started:
-            if self.start_requested and self._connected():
-                self.started = True
-                self.get_logger().info('all followers connected, starting lockstep')
-                self.wall_start = time.perf_counter()
-                self._publish_step()
-            elif self.start_requested:
-                self._listen_to_diagnostics()
-                if self.stepper.connecting(now):
-                    leader = self._leader_connected()
-                    self._give_up([i for i in range(len(self.robots))
-                                   if not leader
-                                   or not self.pose_pubs[i].get_subscription_count()
-                                   or not self.voltage_subs[i].get_publisher_count()],
-                                  starting=True)
+        if not self.start.started:
+            self._before_start(now)
             return
         tick = self.stepper.tick(now)
         if tick.give_up:
@@ -307,7 +359,20 @@ class PlantSimulator(FormationNode):
             self.get_logger().warning(f'step {self.stepper.k}: no voltages from {missing} '
                                       f"within {self.params.view['lockstep_timeout']} s; "
                                       'holding')
-            self._advance_lockstep()
+            self._advance()
+
+    def _before_start(self, now):
+        """Take step 0 once asked to and connected; give up on a team that never connects."""
+        decision = self.start.check(now, self._connection)
+        if decision is Start.GO:
+            self.get_logger().info('all followers connected, starting lockstep')
+            self.wall_start = time.perf_counter()
+            self._publish_step()
+        elif decision is not Start.WAIT:
+            self._listen_to_diagnostics()
+            if decision is Start.GIVE_UP:
+                connection = self._connection()
+                self._give_up(connection.unconnected(), connection, starting=True)
 
     def _publish_step(self):
         stamp = self.stepper.begin(self.steady.now().nanoseconds)
@@ -316,8 +381,8 @@ class PlantSimulator(FormationNode):
         self.v_before = self.world.plant.v.copy()
         self.measured = self._publish(stamp)
 
-    def _advance_lockstep(self):
-        applied = self.world.advance(self.u_hold, self.period_ns * 1e-9)
+    def _advance(self):
+        applied = self.world.advance(self.hold.u, self.period_ns * 1e-9)
         stamp = self.stepper.stamp_ns
         if self.recorder is not None:
             self.recorder.add(to_s(stamp), stamp, self.p_before, self.v_before, self.measured,
@@ -329,63 +394,45 @@ class PlantSimulator(FormationNode):
             return
         self._publish_step()
 
-    # -- real time ----------------------------------------------------------
-    def _command_watchdog(self, now):
-        """Brake every robot whose last command is older than ``command_timeout``."""
-        for i, last in enumerate(self.last_command_ns):
-            if last is not None and now - last > self.command_timeout_ns \
-                    and not self.braking[i]:
-                self.braking[i] = True
-                self.u_hold[i] = 0.0
-                self.get_logger().warning(
-                    f'{self.robots[i]}: no voltage command for {to_s(now - last):.3f} s '
-                    f"(command_timeout {self.params.view['command_timeout']} s); braking")
-
     def _log_speed(self):
         """Log the lockstep speed (steps, wall time, simulated s per wall s)."""
-        k = self.stepper.k
-        if self.wall_start is None or not k:
-            return
-        wall = time.perf_counter() - self.wall_start
-        sim = k * self.period_ns * 1e-9
-        self.get_logger().info(
-            f'lockstep speed: {k} steps ({sim:.2f} s simulated) in {wall:.3f} s wall, '
-            f'{wall / k * 1e3:.3f} ms per step, {sim / wall:.2f} x real time')
+        wall = None if self.wall_start is None else time.perf_counter() - self.wall_start
+        line = speed_line(self.stepper.k, self.period_ns, wall)
+        if line is not None:
+            self.get_logger().info(line)
 
-    def _on_realtime_tick(self):
-        if self.stats is not None:
-            self.stats.tick()
-        now = self.get_clock().now().nanoseconds
-        self._command_watchdog(now)
-        if self.t0_ns is None:
-            self.t0_ns = self.last_ns = now
-        else:
-            dt = step_seconds(now, self.last_ns)
-            p, v = self.world.plant.p.copy(), self.world.plant.v.copy()
-            applied = self.world.advance(self.u_hold, dt)
-            if self.recorder is not None:
-                self.recorder.add(to_s(self.last_ns - self.t0_ns), self.last_ns, p, v,
-                                  self.measured, applied)
-            self.last_ns = now
-        if self.duration > 0.0 and step_seconds(now, self.t0_ns) >= self.duration:
-            self.get_logger().info(f'duration {self.duration} s reached')
-            self.finish(0)
-            return
-        self.measured = self._publish(now)
 
-    def on_exit(self):
-        """Write the record and the statistics, if asked for."""
-        if self.stats is not None:
-            self.stats.save(self.params.view['stats_path'], self.robots)
-        if self.recorder is not None:
-            self.recorder.save(self.record_path)
-            self.get_logger().info(f'record of {len(self.recorder.rows)} steps written to '
-                                   f'{self.record_path}')
+SIMULATORS = {RealtimePlantSimulator.MODE: RealtimePlantSimulator,
+              LockstepPlantSimulator.MODE: LockstepPlantSimulator}
+
+
+def read_mode():
+    """
+    Return parameter ``mode`` as this process's simulator node reads it.
+
+    A short-lived node of the same name (no parameter or type-description services, no
+    rosout) declares it alone, so that the process's ``--params-file``, ``-p`` and remaps
+    apply to it as to the simulator; it is destroyed before the simulator is constructed.
+    """
+    node = Node(NAME, start_parameter_services=False, enable_rosout=False,
+                parameter_overrides=[Parameter('start_type_description_service', value=False)])
+    try:
+        return ParameterSet(node, {'mode': simulator_specs()['mode']}).view['mode']
+    finally:
+        node.destroy_node()
+
+
+def make_simulator():
+    """Construct the simulator of parameter ``mode`` (realtime | lockstep)."""
+    mode = read_mode()
+    if mode not in SIMULATORS:
+        raise ValueError(f"parameter 'mode' must be one of {MODES}, not {mode!r}")
+    return SIMULATORS[mode]()
 
 
 def main(args=None):
     """Entry point of ``plant_simulator``."""
-    main_for(PlantSimulator, NAME)
+    main_for(make_simulator, NAME)
 
 
 if __name__ == '__main__':
