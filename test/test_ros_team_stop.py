@@ -227,18 +227,27 @@ def team(tmp_path_factory):
                 t.heartbeat = True
 
             def violation():
-                pose = t.poses['follower_1']
-                msg = PoseStamped()
-                msg.header.frame_id = pose.header.frame_id
-                # stamped now: newer than every pose the guard has (this process may
-                # receive the simulator's poses late)
-                now = time.time_ns()
-                msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(now, 1_000_000_000)
-                msg.pose.position.x = pose.pose.position.x
-                msg.pose.position.y = pose.pose.position.y
-                msg.pose.position.z = 1.0
-                msg.pose.orientation = pose.pose.orientation
-                fake_pose.publish(msg)
+                # The pose topic is best effort (sensor data): one message may be lost, and
+                # was, under a 2-core busy load (stress run 4 of 2026-12-17 at f9a9a1e: the
+                # guard never saw it).  So the bad pose is re-sent, re-stamped, every 50 ms
+                # until the latch is heard (at most 2 s); the stop is timed from the
+                # guard's own log line, not from this send.
+                deadline, heard = time.monotonic() + 2.0, len(t.estop)
+                while time.monotonic() < deadline and not any(s for _, s in t.estop[heard:]):
+                    pose = t.poses['follower_1']
+                    msg = PoseStamped()
+                    msg.header.frame_id = pose.header.frame_id
+                    # stamped now: newer than every pose the guard has (this process may
+                    # receive the simulator's poses late)
+                    now = time.time_ns()
+                    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(now,
+                                                                            1_000_000_000)
+                    msg.pose.position.x = pose.pose.position.x
+                    msg.pose.position.y = pose.pose.position.y
+                    msg.pose.position.z = 1.0
+                    msg.pose.orientation = pose.pose.orientation
+                    fake_pose.publish(msg)
+                    spin(0.05)
 
             def crash():
                 os.kill(t.procs['follower_2'].pid, signal.SIGKILL)
