@@ -24,7 +24,13 @@ record then gives each follower's tracking: the rms of ``||e||`` (true poses) ov
 last 5 s of the run.
 
     .venv/bin/python benchmarks/realtime_loop.py --figure-eight --per-process -1 \
-        --followers 4,8,16,32 --duration 40
+        --followers 4,8,16,32,64 --duration 40 --json curve.json --plot curve.png \
+        [--add other_layout.json]
+
+Each run is also simulated offline over the same length (= lockstep to round-off):
+``tracking_within_goal`` says whether every follower's real-time rms is within
+1.5 x (+ 5 mm) of its offline rms (issue #21 item 2).  ``--plot-only --add F.json
+--plot P.png`` redraws a saved curve.
 """
 
 import argparse
@@ -40,13 +46,25 @@ from wmr_formation_ros.core.simulation import Scenario
 from wmr_formation_ros.interface.record import read_record
 
 
-def final_rms(record, files, window=5.0):
-    """Rms ``||e||`` (m, true poses) of every follower over the last ``window`` s."""
-    rho, theta = Scenario(files).formation()
-    series = read_record(record, rho, theta)
-    t, e = series['t'], np.linalg.norm(series['e'], axis=2)
+def _last_rms(t, e, window):
+    """Rms over the last ``window`` s of ``||e||`` (K, N, 2), per follower."""
+    e = np.linalg.norm(e, axis=2)
     last = (t >= t[-1] - window) & np.all(np.isfinite(e), axis=1)
     return np.sqrt(np.mean(e[last] ** 2, axis=0))
+
+
+def final_rms(record, files, window=5.0):
+    """Rms ``||e||`` (m, true poses) of every follower over the last ``window`` s; end time."""
+    rho, theta = Scenario(files).formation()
+    series = read_record(record, rho, theta)
+    return _last_rms(series['t'], series['e'], window), float(series['t'][-1])
+
+
+def offline_rms(files, duration, window=5.0):
+    """Run the same team offline (= lockstep to round-off) for ``duration`` s: final rms."""
+    from wmr_formation_ros.core.simulation import simulate
+    series = simulate(Scenario(files), duration=duration).series
+    return _last_rms(series['t'], series['e'], window)
 
 
 def run_once(n, duration, skip, executor, per_process, figure_eight=False):
@@ -72,7 +90,8 @@ def run_once(n, duration, skip, executor, per_process, figure_eight=False):
         rss = {tag: rss_mb(pid) for tag, pid in pids.items()}
         team.procs['plant_simulator'].wait(30)
         data = json.loads(stats.read_text())
-        rms = final_rms(record, team.files)
+        rms, t_end = final_rms(record, team.files)
+        offline = offline_rms(team.files, t_end)
     lat = [x for r in data['robots'] for x in data['latency_us'][r]]
     ticks = data['tick_period_us']
     per_node = per_process if per_process > 1 else 1
@@ -83,6 +102,11 @@ def run_once(n, duration, skip, executor, per_process, figure_eight=False):
         'missed_share': sum(data['missed'].values()) / max(1, n * data['periods']),
         'final_5s_rms_m': {'median': float(np.median(rms)), 'max': float(np.max(rms)),
                            'by_robot': dict(zip(team.robots, rms.tolist()))},
+        'offline_final_5s_rms_m': {'median': float(np.median(offline)),
+                                   'max': float(np.max(offline)),
+                                   'by_robot': dict(zip(team.robots, offline.tolist()))},
+        # issue #21 item 2: every follower within 1.5 x (+ 5 mm) of the same team offline
+        'tracking_within_goal': bool(np.all(rms <= 1.5 * offline + 0.005)),
         'latency_us': {'p50': percentile(lat, 50), 'p99': percentile(lat, 99),
                        'max': max(lat), 'samples': len(lat)},
         'tick_period_us': {'p50': percentile(ticks, 50), 'p99': percentile(ticks, 99),
@@ -97,6 +121,50 @@ def run_once(n, duration, skip, executor, per_process, figure_eight=False):
                    'simulator': rss['plant_simulator'], 'leader': rss['virtual_leader']}}
 
 
+def plot_curve(runs, path, title=''):
+    """Draw the real-time curve (issue #21 item 1): missed share, latency, tracking vs N."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    layouts = sorted({r['per_process'] == default_followers_per_process(r['followers'])
+                      for r in runs}, reverse=True)
+    fig, axes = plt.subplots(1, 3, figsize=(13, 4), constrained_layout=True)
+    for default in layouts:
+        sel = sorted((r for r in runs
+                      if (r['per_process'] == default_followers_per_process(r['followers']))
+                      == default), key=lambda r: r['followers'])
+        n = [r['followers'] for r in sel]
+        tag = 'default layout' if default else 'one process per follower'
+        style = '-o' if default else '--s'
+        axes[0].plot(n, [100 * r['missed_share'] for r in sel], style, label=tag)
+        axes[1].plot(n, [r['latency_us']['p99'] / 1e3 for r in sel], style,
+                     label=f'p99, {tag}')
+        axes[1].plot(n, [r['latency_us']['p50'] / 1e3 for r in sel], style, alpha=0.5,
+                     label=f'p50, {tag}')
+        axes[2].plot(n, [1e3 * r['final_5s_rms_m']['max'] for r in sel], style,
+                     label=f'worst follower, {tag}')
+        if default:
+            off = [1e3 * r['offline_final_5s_rms_m']['max'] for r in sel
+                   if 'offline_final_5s_rms_m' in r]
+            if len(off) == len(n):
+                axes[2].plot(n, off, ':k', label='worst follower, offline (= lockstep)')
+                axes[2].plot(n, [1.5 * o + 5.0 for o in off], ':r',
+                             label='goal: 1.5 x offline + 5 mm')
+    axes[0].axhline(0.1, color='r', ls=':', label='goal: 0.1 %')
+    axes[1].axhline(5.0, color='r', ls=':', label='goal: p99 5 ms')
+    for ax, ylabel in zip(axes, ('missed control periods (%)', 'pose -> command latency (ms)',
+                                 'final-5-s rms ||e|| (mm)')):
+        ax.set_xscale('log', base=2)
+        ax.set_xlabel('simulated followers (50 Hz, real time)')
+        ax.set_ylabel(ylabel)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7)
+    axes[0].set_yscale('symlog', linthresh=0.1)
+    fig.suptitle(title, fontsize=9)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument('--followers', default='4', help='team sizes, comma-separated')
@@ -109,7 +177,16 @@ def main():
     parser.add_argument('--figure-eight', action='store_true',
                         help="the grid team of config/team_32_figure_eight.yaml's kind")
     parser.add_argument('--json', help='write the figures to this file')
+    parser.add_argument('--plot', help='draw the curve (PNG) from this run and --add')
+    parser.add_argument('--add', action='append', default=[],
+                        help='JSON of an earlier run whose runs join the plot (repeatable)')
+    parser.add_argument('--plot-only', action='store_true',
+                        help='no run: plot the --add files only')
     args = parser.parse_args()
+    added = [r for path in args.add for r in json.loads(open(path).read())['runs']]
+    if args.plot_only:
+        plot_curve(added, args.plot)
+        return 0
     facts = machine()
     print(f"{facts['date']}, nproc {facts['nproc']}, {facts['cpu']}, load {facts['loadavg']}, "
           f'executor {args.executor}, {args.duration} s measured after {args.skip} s')
@@ -131,8 +208,14 @@ def main():
               f"| {r['tick_period_us']['p99'] / 1e3:.1f} | {c['per_follower']:.2f} "
               f"| {c['simulator']:.1f} | {c['leader']:.1f} "
               f"| {rms['median'] * 1e3:.1f} / {rms['max'] * 1e3:.1f} "
+              f"(offline {r['offline_final_5s_rms_m']['median'] * 1e3:.1f} / "
+              f"{r['offline_final_5s_rms_m']['max'] * 1e3:.1f}; "
+              f"goal {'met' if r['tracking_within_goal'] else 'not met'}) "
               f"| {m['follower_process_median']:.0f} / {m['simulator']:.0f} |", flush=True)
     write_report(args.json, {'machine': facts, 'args': vars(args), 'runs': out})
+    if args.plot:
+        plot_curve(out + added, args.plot, f"{facts['date']}, {facts['cpu']}, "
+                   f"nproc {facts['nproc']}, {args.duration} s measured")
     return 0
 
 

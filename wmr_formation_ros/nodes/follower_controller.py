@@ -105,7 +105,8 @@ class FollowerController(FormationNode):
         self.ages = PoseAges()
         self.age_warned = False
         self._pending_change = None
-        self.last_values = {}
+        self.last_row = None   # controller_state row of the last controlled step
+        self.voltage_msg = Float64MultiArray()   # refilled per command (no construction)
         self.state_record = view['state_record_dir'] or None
         self.state_rows = []   # every controller_state row, when state_record_dir is set
         self.pub = self.create_publisher(Float64MultiArray, contract.WHEEL_VOLTAGES.name,
@@ -260,14 +261,14 @@ class FollowerController(FormationNode):
 
     # -- inputs: convert, ask the supervisor, act ---------------------------
     def _on_reference(self, msg):
-        self.sup.reference_publishers(self.ref_sub.get_publisher_count(), self._steady(),
-                                      self._now())
+        now, steady = self._now(), self._steady()
+        self.sup.reference_publishers(self.ref_sub.get_publisher_count(), steady, now)
         try:
             stamp, frame, ref = msg_to_reference(msg, self.quaternion_tolerance)
             error = None
         except ValueError as exc:
             stamp, frame, ref, error = None, None, None, str(exc)
-        self._act(self.sup.on_reference(stamp, frame, ref, self._now(), self._steady(), error,
+        self._act(self.sup.on_reference(stamp, frame, ref, now, steady, error,
                                         leader_ns=reference_leader_ns(msg)))
 
     def _neighbour_callback(self, name):
@@ -290,14 +291,15 @@ class FollowerController(FormationNode):
     def _on_pose(self, msg):
         msg = self.to_pose_stamped(msg)
         stamp = time_to_ns(msg.header.stamp)
+        now, steady = self._now(), self._steady()
         if not self.sup.lockstep:   # lockstep stamps are simulated time, not this clock
-            self.ages.add(self._now(), stamp)
+            self.ages.add(now, stamp)
         try:
             stamp, frame, pose = msg_to_pose(msg, self.quaternion_tolerance)
             error = None
         except ValueError as exc:
             frame, pose, error = None, None, str(exc)
-        self._act(self.sup.on_pose(stamp, frame, pose, self._now(), self._steady(), error))
+        self._act(self.sup.on_pose(stamp, frame, pose, now, steady, error))
 
     def _watchdog(self):
         """Timer at twice the control rate at most: time-outs and zero voltages."""
@@ -348,7 +350,7 @@ class FollowerController(FormationNode):
         self._publish_voltages(u, d.stamp_ns)
         row = pack_state(to_s(d.stamp_ns), out)
         row[INDEX['u_r']], row[INDEX['u_l']] = u   # what was sent (the ramp applied)
-        self.last_values = unpack_state(row)
+        self.last_row = row   # read by the diagnostics (unpacked at 1 Hz there)
         self._publish_state(row)
         self.sup.controlled(out.u_commanded[0], c.voltage_limit)
 
@@ -373,7 +375,7 @@ class FollowerController(FormationNode):
 
     def _publish_voltages(self, u, stamp_ns=None):
         """Publish ``wheel_voltages`` and, while subscribed, ``wheel_voltages_stamped``."""
-        self.pub.publish(voltages_to_msg(u))
+        self.pub.publish(voltages_to_msg(u, self.voltage_msg))
         if self.stamped_pub.get_subscription_count():
             stamp = self._now() if stamp_ns is None else stamp_ns
             self.stamped_pub.publish(voltages_to_joint_state(u, stamp, self.joint_names))
@@ -410,7 +412,8 @@ class FollowerController(FormationNode):
                                       self.neighbours.counts)
         msg = diagnostic_msg(
             now, status_name(self.robot), self.robot, level, message, mode.value,
-            self.last_values if mode.reports_values else {},
+            unpack_state(self.last_row)
+            if mode.reports_values and self.last_row is not None else {},
             (('armed', str(self.sup.armed).lower()), ('ready', str(self.sup.ready).lower()),
              ('team_stop', str(self.sup.team_stopped).lower()),
              ('reference_publishers', str(self.ref_sub.get_publisher_count())),

@@ -6,6 +6,7 @@ functions raise :class:`ValueError` with a reason for malformed or non-finite
 messages; the caller decides how to reject them.
 """
 
+from array import array
 import math
 
 from builtin_interfaces.msg import Duration, Time
@@ -18,7 +19,6 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
-from ..core.geometry import yaw_to_quaternion
 from ..core.leader import Reference
 from ..core.timing import NS_PER_S, stamp_ns, to_s
 from ..interface.diagnostics import DIAGNOSTIC_KEYS
@@ -41,8 +41,8 @@ def time_to_ns(stamp):
 
 
 def _set_quaternion(q_msg, yaw):
-    x, y, z, w = (float(c) for c in yaw_to_quaternion(yaw))
-    q_msg.x, q_msg.y, q_msg.z, q_msg.w = x, y, z, w
+    half = 0.5 * float(yaw)   # yaw_to_quaternion's operations, on one scalar
+    q_msg.x, q_msg.y, q_msg.z, q_msg.w = 0.0, 0.0, math.sin(half), math.cos(half)
 
 
 def _yaw(q_msg, what, tolerance):
@@ -50,10 +50,10 @@ def _yaw(q_msg, what, tolerance):
 
 
 def _finite(values, what):
-    values = np.asarray(values, dtype=float)
-    if not np.all(np.isfinite(values)):
-        raise ValueError(f'{what}: non-finite value {values.tolist()}')
-    return values
+    values = [float(v) for v in values]
+    if not all(math.isfinite(v) for v in values):
+        raise ValueError(f'{what}: non-finite value {values}')
+    return np.array(values)
 
 
 def reference_to_msg(ref, stamp_ns, frame_id, leader_ns=None):
@@ -159,9 +159,17 @@ def _pose_of_stamped_covariance(msg):
     return PoseStamped(header=msg.header, pose=msg.pose.pose)
 
 
-def voltages_to_msg(u):
-    """Wheel voltages ``(u_right, u_left)`` to ``Float64MultiArray``."""
-    return Float64MultiArray(data=[float(u[0]), float(u[1])])
+def voltages_to_msg(u, msg=None):
+    """
+    Wheel voltages ``(u_right, u_left)`` to ``Float64MultiArray``.
+
+    ``msg``: a message to fill and return instead of a new one (a publisher's
+    preallocated message: no message construction per control period).
+    """
+    if msg is None:
+        return Float64MultiArray(data=[float(u[0]), float(u[1])])
+    msg.data = array('d', (float(u[0]), float(u[1])))
+    return msg
 
 
 def msg_to_voltages(msg):

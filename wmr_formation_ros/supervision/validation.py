@@ -14,7 +14,6 @@ import numpy as np
 
 from ..core.controllers import CONTROLLERS, ProposedGains
 from ..core.formation import validate_formation
-from ..core.geometry import quaternion_to_yaw
 from ..core.timing import NS_PER_S
 
 # Defaults of the safety parameters of the follower (seconds unless noted).
@@ -62,26 +61,30 @@ def yaw_of(q, tolerance, what):
     Return the yaw of quaternion ``q = (x, y, z, w)``.
 
     Raises ``ValueError`` for non-finite components (mocap sends a NaN quaternion
-    for a lost body) and for a norm farther than ``tolerance`` from 1.
+    for a lost body) and for a norm farther than ``tolerance`` from 1.  Scalar
+    arithmetic (a pose per control period: no numpy call overhead); the yaw is
+    :func:`~.geometry.quaternion_to_yaw`'s, bit for bit.
     """
-    q = np.asarray(q, dtype=float)
-    if not np.all(np.isfinite(q)):
+    x, y, z, w = (float(c) for c in q)
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z) and math.isfinite(w)):
         raise ValueError(f'{what}: non-finite orientation')
-    norm = math.sqrt(float(q @ q))
+    norm = math.sqrt(x * x + y * y + z * z + w * w)
     if not abs(norm - 1.0) <= tolerance:
         raise ValueError(f'{what}: orientation is not a unit quaternion '
                          f'(norm {norm:.6g}, tolerance {tolerance:g})')
-    return float(quaternion_to_yaw(q))
+    # numpy's arctan2 (not math.atan2, which differs by an ulp in ~9 % of angles)
+    return float(np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
 
 
 def position_of(values, what, limit=POSITION_LIMIT):
     """Return ``values`` as a float array; ValueError if non-finite or beyond ``limit`` m."""
-    values = np.asarray(values, dtype=float)
-    if not np.all(np.isfinite(values)):
-        raise ValueError(f'{what}: non-finite value {values.tolist()}')
-    if np.abs(values).max() > limit:
-        raise ValueError(f'{what}: implausible value {values.tolist()} (beyond {limit:g} m)')
-    return values
+    values = [float(v) for v in values]
+    for v in values:
+        if not abs(v) <= limit:   # NaN fails this too
+            if not all(math.isfinite(u) for u in values):
+                raise ValueError(f'{what}: non-finite value {values}')
+            raise ValueError(f'{what}: implausible value {values} (beyond {limit:g} m)')
+    return np.array(values)
 
 
 def frame_error(frame, expected, what):
@@ -247,17 +250,21 @@ def check_voltage_command(data, n_expected=2):
     """Reason why a wheel voltage command is unusable, else None."""
     if len(data) != n_expected:
         return f'expected {n_expected} values, got {len(data)}'
-    values = np.asarray(data, dtype=float)
-    if not np.all(np.isfinite(values)):
-        return f'non-finite value {values.tolist()}'
+    values = [float(v) for v in data]
+    if not all(math.isfinite(v) for v in values):
+        return f'non-finite value {values}'
     return None
 
 
 def clamp_voltages(u, limit):
-    """Clamp voltages to ``[-limit, limit]``; non-finite entries become 0."""
-    u = np.asarray(u, dtype=float)
-    u = np.where(np.isfinite(u), u, 0.0)
-    return np.minimum(np.maximum(u, -limit), limit)
+    """
+    Clamp voltages to ``[-limit, limit]``; non-finite entries become 0.
+
+    ``u``: the voltages of one robot (a sequence); scalar arithmetic, one call per command.
+    """
+    limit = float(limit)
+    return np.array([min(max(x, -limit), limit) if math.isfinite(x) else 0.0
+                     for x in (float(v) for v in u)])
 
 
 def _same(a, b):
