@@ -87,6 +87,7 @@ class VirtualLeader(FormationNode):
         # load the plant kernel of an open-loop leader now (throwaway), not in the first
         # step of a lockstep run or when a waiting team starts (a 1 s stall, measured)
         build_leader(view).reference(2.0 * view['control_period'])
+        self.reference_msg = None   # refilled per reference once built (issue #21)
         self.pub = self.create_publisher(MultiDOFJointTrajectory, contract.REFERENCE.name,
                                          qos.REFERENCE_PUB)
         self.clock = LeaderClock(self.lockstep, to_ns(view['control_period']))
@@ -227,13 +228,16 @@ class VirtualLeader(FormationNode):
         ref = self.leader.reference(to_s(leader_ns))
         if not self.clock.running:
             ref = held(ref)
-        self.pub.publish(reference_to_msg(ref, now, self.world_frame, leader_ns))
+        self.reference_msg = reference_to_msg(ref, now, self.world_frame, leader_ns,
+                                              self.reference_msg)
+        self.pub.publish(self.reference_msg)
 
     def _on_clock(self, msg):
         self.get_clock().set_ros_time_override(Time.from_msg(msg.clock))
         for stamp in self.clock.tick(time_to_ns(msg.clock)):   # t_k (first tick), t_{k+1}
-            self.pub.publish(reference_to_msg(self.leader.reference(to_s(stamp)), stamp,
-                                              self.world_frame, stamp))
+            self.reference_msg = reference_to_msg(self.leader.reference(to_s(stamp)), stamp,
+                                                  self.world_frame, stamp, self.reference_msg)
+            self.pub.publish(self.reference_msg)
 
     def _service(self, response, ok, message):
         response.success, response.message = ok, message

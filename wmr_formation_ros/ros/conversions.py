@@ -9,7 +9,7 @@ messages; the caller decides how to reject them.
 from array import array
 import math
 
-from builtin_interfaces.msg import Duration, Time
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped, Transform, Twist
 from nav_msgs.msg import Odometry
@@ -56,31 +56,35 @@ def _finite(values, what):
     return np.array(values)
 
 
-def reference_to_msg(ref, stamp_ns, frame_id, leader_ns=None):
+def reference_to_msg(ref, stamp_ns, frame_id, leader_ns=None, msg=None):
     """
     Leader :class:`Reference` to a one-point ``MultiDOFJointTrajectory``.
 
     ``leader_ns``: the leader's own time of the reference (time since its start,
     excluding pauses), carried in the point's ``time_from_start`` (0 when None); the
     followers' scheduled formation changes run on it (``formation.changes.time``).
+    ``msg``: a message this function built before, refilled and returned instead of a
+    new one (the leader's publisher: no nested message construction per step).
     """
-    msg = MultiDOFJointTrajectory()
-    msg.header.stamp = ns_to_time(stamp_ns)
+    if msg is None:
+        msg = MultiDOFJointTrajectory()
+        msg.joint_names = [LEADER_JOINT]
+        msg.points = [MultiDOFJointTrajectoryPoint(transforms=[Transform()],
+                                                   velocities=[Twist()],
+                                                   accelerations=[Twist()])]
+    stamp = msg.header.stamp
+    stamp.sec, stamp.nanosec = divmod(int(stamp_ns), NS_PER_S)
     msg.header.frame_id = frame_id
-    msg.joint_names = [LEADER_JOINT]
-    point = MultiDOFJointTrajectoryPoint()
-    pose = Transform()
+    point = msg.points[0]
+    pose = point.transforms[0]
     pose.translation.x, pose.translation.y = float(ref.p[0]), float(ref.p[1])
     _set_quaternion(pose.rotation, ref.p[2])
-    point.transforms = [pose]
-    for target, values in (('velocities', ref.p_dot), ('accelerations', ref.p_ddot)):
-        twist = Twist()
+    for twist, values in ((point.velocities[0], ref.p_dot),
+                          (point.accelerations[0], ref.p_ddot)):
         twist.linear.x, twist.linear.y = float(values[0]), float(values[1])
         twist.angular.z = float(values[2])
-        setattr(point, target, [twist])
     leader_ns = 0 if leader_ns is None else max(int(leader_ns), 0)
-    point.time_from_start = Duration(sec=leader_ns // NS_PER_S, nanosec=leader_ns % NS_PER_S)
-    msg.points = [point]
+    point.time_from_start.sec, point.time_from_start.nanosec = divmod(leader_ns, NS_PER_S)
     return msg
 
 
