@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 import pytest
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 
 from wmr_formation_ros.core.geometry import quaternion_to_yaw, yaw_to_quaternion
 from wmr_formation_ros.core.leader import Reference
@@ -33,7 +33,8 @@ def test_a_refilled_reference_message_equals_a_new_one():
         reused_before = reused
         reused = reference_to_msg(ref, stamp, 'world', leader_ns, reused)
         assert reused_before is None or reused is reused_before   # the same object
-        assert serialize_message(reused) == serialize_message(fresh)
+        assert reused == fresh   # every field (rosidl messages compare by value)
+        assert deserialize_message(serialize_message(reused), type(fresh)) == fresh
         parsed = msg_to_reference(reused)
         assert parsed[0] == stamp and parsed[1] == 'world'
         np.testing.assert_array_equal(parsed[2].p_dot, ref.p_dot)
@@ -44,7 +45,8 @@ def test_a_refilled_voltage_message_equals_a_new_one():
     for u in ([1.5, -2.0], np.array([24.0, -0.0]), (3, 4)):
         fresh = voltages_to_msg(u)
         msg = voltages_to_msg(u, msg if msg is not None else type(fresh)())
-        assert serialize_message(msg) == serialize_message(fresh)
+        assert msg == fresh
+        assert deserialize_message(serialize_message(msg), type(fresh)) == fresh
         np.testing.assert_array_equal(msg_to_voltages(msg), np.asarray(u, dtype=float))
 
 
