@@ -89,6 +89,20 @@ class FollowerController(FormationNode):
         view = self.params.view
         self.robot = self.get_namespace().strip('/') or NAME
         rho, theta = float(view['formation.rho']), float(view['formation.theta'])
+        self._build_decisions(view, rho, theta)
+        self._create_publishers(view)
+        self._create_subscriptions(view)
+        self._create_services_and_timers(view)
+        self.get_logger().info(
+            f'{self.controller.name} controller, rho={rho} theta={theta}, '
+            f'lockstep={self.sup.lockstep}, pose_timeout={view["pose_timeout"]} s, '
+            + ('armed at start' if view['arm_on_start'] else 'disarmed (call ~/arm)')
+            + (f', safety filter on (neighbours: '
+               f'{", ".join(self.neighbours.names) if self.neighbours else "none"})'
+               if self.safety.enabled else ''))
+
+    def _build_decisions(self, view, rho, theta):
+        """Build the ROS-free objects: the control law, the supervisor, the neighbours."""
         self.controller, warnings = build(view, rho, theta)
         write_logs(self.get_logger(), condition_55_lines(warnings))
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -101,16 +115,18 @@ class FollowerController(FormationNode):
                                       armed=view['arm_on_start'], neighbours=self.neighbours,
                                       changes=ScheduledChanges.from_params(view))
         self.quaternion_tolerance = float(view['quaternion_tolerance'])
-        pose_class, self.to_pose_stamped = pose_message(view['pose_type'])
         self.ages = PoseAges()
         self.age_warned = False
         self._pending_change = None
         self.last_row = None   # controller_state row of the last controlled step
-        self.voltage_msg = Float64MultiArray()   # refilled per command (no construction)
         self.state_record = view['state_record_dir'] or None
         self.state_rows = []   # every controller_state row, when state_record_dir is set
+
+    def _create_publishers(self, view):
+        """Create ``wheel_voltages`` (+ stamped), ``controller_state``, ``/diagnostics``."""
         self.pub = self.create_publisher(Float64MultiArray, contract.WHEEL_VOLTAGES.name,
                                          qos.VOLTAGES)
+        self.voltage_msg = Float64MultiArray()   # refilled per command (no construction)
         check_joint_names(view['joint_names'])
         self.joint_names = list(view['joint_names'])
         self.stamped_pub = self.create_publisher(   # the same voltages, stamped (issue #19)
@@ -120,10 +136,14 @@ class FollowerController(FormationNode):
                                                qos.CONTROLLER_STATE)
         self.diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS.name,
                                               qos.DIAGNOSTICS)
+
+    def _create_subscriptions(self, view):
+        """Subscribe the reference, the poses (own, neighbours') and the team stop latch."""
         guard = self._guarded
         self.qos_reports = QoSReports(self, f'{status_name(self.robot)}: QoS', self.robot,
                                       self._publish_diagnostics)
         lockstep = self.sup.lockstep
+        pose_class, self.to_pose_stamped = pose_message(view['pose_type'])
         self.ref_sub = self.create_subscription(
             MultiDOFJointTrajectory, contract.REFERENCE.name,
             guard(self._on_reference, 'the reference callback'),
@@ -141,15 +161,19 @@ class FollowerController(FormationNode):
                                          f'the pose callback of neighbour {name}'),
                 **self.qos_reports.subscription_kwargs(
                     contract.requested(contract.POSE, lockstep), topic))
+        self.create_subscription(   # the team stop latch (issue #19)
+            Bool, contract.TEAM_ESTOP.name, guard(self._on_team_stop, 'the team stop callback'),
+            **self.qos_reports.subscription_kwargs(contract.requested(contract.TEAM_ESTOP)))
+
+    def _create_services_and_timers(self, view):
+        """Add the parameter callbacks, ``~/arm``/``~/disarm``, watchdog and diagnostics."""
+        guard = self._guarded
         self.add_on_set_parameters_callback(guard(
             self._validate, 'the parameter check',
             lambda exc: SetParametersResult(successful=False, reason=f'internal error: {exc}')))
         self.add_post_set_parameters_callback(guard(self._apply, 'a parameter change'))
         for service, callback in (('~/arm', self._arm), ('~/disarm', self._disarm)):
             self.create_service(Trigger, service, guard(callback, service))
-        self.create_subscription(   # the team stop latch (issue #19)
-            Bool, contract.TEAM_ESTOP.name, guard(self._on_team_stop, 'the team stop callback'),
-            **self.qos_reports.subscription_kwargs(contract.requested(contract.TEAM_ESTOP)))
         self.watchdog = None
         if not self.sup.lockstep:
             self.watchdog = self.create_timer(0.5 * view['control_period'],
@@ -157,13 +181,6 @@ class FollowerController(FormationNode):
         self.create_timer(DIAGNOSTICS_PERIOD_S, guard(self._on_diagnostics_timer,
                                                       'the diagnostics timer'),
                           clock=self.steady)
-        self.get_logger().info(
-            f'{self.controller.name} controller, rho={rho} theta={theta}, '
-            f'lockstep={self.sup.lockstep}, pose_timeout={view["pose_timeout"]} s, '
-            + ('armed at start' if view['arm_on_start'] else 'disarmed (call ~/arm)')
-            + (f', safety filter on (neighbours: '
-               f'{", ".join(self.neighbours.names) if self.neighbours else "none"})'
-               if self.safety.enabled else ''))
 
     def _neighbours(self, view):
         """Return the filter's :class:`Neighbours` (None without the filter or neighbours)."""
