@@ -121,6 +121,12 @@ def run_once(n, duration, skip, executor, per_process, figure_eight=False):
                    'simulator': rss['plant_simulator'], 'leader': rss['virtual_leader']}}
 
 
+def tracking_ratio(run):
+    """Worst follower's ``(final-5-s rms - 5 mm) / offline rms`` (goal <= 1.5, item 2)."""
+    rt, off = run['final_5s_rms_m']['by_robot'], run['offline_final_5s_rms_m']['by_robot']
+    return max((rt[r] - 0.005) / off[r] for r in rt)
+
+
 def plot_curve(runs, path, title=''):
     """Draw the real-time curve (issue #21 item 1): missed share, latency, tracking vs N."""
     import matplotlib
@@ -136,30 +142,25 @@ def plot_curve(runs, path, title=''):
         n = [r['followers'] for r in sel]
         tag = 'default layout' if default else 'one process per follower'
         style = '-o' if default else '--s'
-        axes[0].plot(n, [100 * r['missed_share'] for r in sel], style, label=tag)
+        axes[0].plot(n, [max(100 * r['missed_share'], 0.01) for r in sel], style, label=tag)
         axes[1].plot(n, [r['latency_us']['p99'] / 1e3 for r in sel], style,
                      label=f'p99, {tag}')
         axes[1].plot(n, [r['latency_us']['p50'] / 1e3 for r in sel], style, alpha=0.5,
                      label=f'p50, {tag}')
-        axes[2].plot(n, [1e3 * r['final_5s_rms_m']['max'] for r in sel], style,
-                     label=f'worst follower, {tag}')
-        if default:
-            off = [1e3 * r['offline_final_5s_rms_m']['max'] for r in sel
-                   if 'offline_final_5s_rms_m' in r]
-            if len(off) == len(n):
-                axes[2].plot(n, off, ':k', label='worst follower, offline (= lockstep)')
-                axes[2].plot(n, [1.5 * o + 5.0 for o in off], ':r',
-                             label='goal: 1.5 x offline + 5 mm')
+        if all('offline_final_5s_rms_m' in r for r in sel):
+            axes[2].plot(n, [tracking_ratio(r) for r in sel], style, label=tag)
     axes[0].axhline(0.1, color='r', ls=':', label='goal: 0.1 %')
     axes[1].axhline(5.0, color='r', ls=':', label='goal: p99 5 ms')
-    for ax, ylabel in zip(axes, ('missed control periods (%)', 'pose -> command latency (ms)',
-                                 'final-5-s rms ||e|| (mm)')):
+    axes[2].axhline(1.5, color='r', ls=':', label='goal: 1.5')
+    for ax, ylabel in zip(axes, ('missed control periods (%, 0.01 = none)',
+                                 'pose -> command latency (ms)',
+                                 'worst follower: (rms - 5 mm) / offline rms')):
         ax.set_xscale('log', base=2)
         ax.set_xlabel('simulated followers (50 Hz, real time)')
         ax.set_ylabel(ylabel)
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7)
-    axes[0].set_yscale('symlog', linthresh=0.1)
+    axes[0].set_yscale('log')
     fig.suptitle(title, fontsize=9)
     fig.savefig(path, dpi=110)
     plt.close(fig)
