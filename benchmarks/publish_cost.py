@@ -16,6 +16,7 @@ import argparse
 import os
 import subprocess
 import sys
+import tempfile
 import time
 
 from harness import child_env, free_domain_id, machine
@@ -93,7 +94,7 @@ def main():
         args.reliable = bool(int(args.reliable))
         reader(args)
         return 0
-    env = child_env(free_domain_id(), os.path.join(os.getcwd(), 'log', 'ros'))
+    env = child_env(free_domain_id(), tempfile.mkdtemp(prefix='wmr_publish_cost_'))
     os.environ.update({'ROS_DOMAIN_ID': env['ROS_DOMAIN_ID']})
     facts = machine()
     extra = {k: os.environ[k] for k in ('FASTDDS_BUILTIN_TRANSPORTS',
