@@ -3,7 +3,8 @@
 import pytest
 
 from wmr_formation_ros.cli import build_parser
-from wmr_formation_ros.tools.team_control import followers_of, status_lines
+from wmr_formation_ros.tools.team_control import (awaited_statuses, followers_of,
+                                                  status_lines)
 
 
 def test_followers_are_found_by_their_arm_services():
@@ -43,3 +44,14 @@ def test_a_bad_rate_is_refused_in_one_line(capsys):
         build_parser().parse_args(['heartbeat', '--rate', '0'])
     assert exit_info.value.code == 2
     assert 'must be a positive number' in capsys.readouterr().err
+
+
+def test_status_waits_for_the_leader_and_guard_only_when_they_run():
+    # found in stress run 10 of 2026-12-17: under a 2-core load the leader's 1 Hz report
+    # came after the listening window and `wmr-formation status` printed no leader line
+    nodes = ['follower_controller', 'virtual_leader', 'plant_simulator', '_ros2cli_1']
+    assert awaited_statuses(['follower_1', 'follower_2'], nodes) == [
+        'follower_1/follower_controller', 'follower_2/follower_controller', 'virtual_leader']
+    assert awaited_statuses(['follower_1'], ['follower_controller', 'team_guard']) == [
+        'follower_1/follower_controller', 'team_guard']
+    assert awaited_statuses([], []) == []

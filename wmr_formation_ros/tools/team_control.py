@@ -38,13 +38,27 @@ ARM_SERVICE = re.compile(r'^/(?P<robot>[^/]+(?:/[^/]+)*)/follower_controller/arm
 LEADER = '/virtual_leader'
 DISCOVERY_S = 5.0   # s at most to wait for the team's nodes to be discovered
 STABLE_ROUNDS = 4      # discovery has settled when the followers found are unchanged for 1 s
-EXTRA_LISTEN_S = 3.0   # s more for a follower on the graph that has not reported yet
+EXTRA_LISTEN_S = 3.0   # s more for a node on the graph that has not reported yet
+TEAM_NODES = ('virtual_leader', 'team_guard')   # reported after the followers, when running
 
 
 def followers_of(service_names):
     """Robot names of every ``/<robot>/follower_controller/arm`` service, sorted."""
     robots = {m.group('robot') for m in map(ARM_SERVICE.match, service_names) if m}
     return sorted(robots)
+
+
+def awaited_statuses(team, node_names):
+    """
+    Return the status names ``wmr-formation status`` waits for.
+
+    Every follower of ``team``, and the leader and the guard when a node of that name is
+    on the graph (``node_names``).  A node that is running but whose 1 Hz report came
+    after the listening window (a loaded computer) is waited for, instead of being left
+    out of the lines.
+    """
+    return ([f'{robot}/follower_controller' for robot in team]
+            + [name for name in TEAM_NODES if name in set(node_names)])
 
 
 def status_lines(statuses):
@@ -62,7 +76,7 @@ def status_lines(statuses):
         lines.append(f"{name[:-len(suffix)]:<16} {values.get('state', '?'):<10} "
                      f"armed={values.get('armed', '?'):<5} "
                      f"team_stop={values.get('team_stop', '?'):<5} {message}")
-    for name in ('virtual_leader', 'team_guard'):
+    for name in TEAM_NODES:
         if name in statuses:
             _level, message, values = statuses[name]
             lines.append(f"{name:<16} {values.get('state', '?'):<10} {message}")
@@ -189,11 +203,13 @@ class TeamClient:
                 break
             count = now
         self.spin(seconds)
-        # a follower of the team (or found on the graph) that has not reported yet
+        # a follower of the team, the leader or the guard (found on the graph) that has
+        # not reported yet
         team = self.robots(robots, wait=wait)
+        awaited = awaited_statuses(team, self.node.get_node_names())
         end = time.monotonic() + EXTRA_LISTEN_S
         while time.monotonic() < end:
-            if all(f'{r}/follower_controller' in newest for r in team):
+            if all(name in newest for name in awaited):
                 break
             self.spin(0.1)
         for robot in team:
