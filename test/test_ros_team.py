@@ -69,7 +69,25 @@ def test_graph_matches_contract(team):
 
     def topics():
         return dict(node.get_topic_names_and_types())
-    probe.spin_until(lambda: all(t in topics() for t in want), 20, 'the contract topics')
+
+    def endpoints_known():
+        # a topic is on the graph with its first endpoint; every follower's reader and
+        # writer, the simulator's and the leader's writers may be discovered later (0.5 s
+        # later under a 2-core load: loaded real-time run 12 of 2026-12-17), so wait for
+        # all of them before the assertions below
+        for r in scenario.robots:
+            if not any(s.node_namespace == f'/{r}'
+                       for s in node.get_subscriptions_info_by_topic(f'/{r}/pose')):
+                return False
+            for topic in (f'/{r}/wheel_voltages', f'/{r}/ground_truth'):
+                if not node.get_publishers_info_by_topic(topic):
+                    return False
+        readers = {s.node_namespace
+                   for s in node.get_subscriptions_info_by_topic('/leader/reference')}
+        return (bool(node.get_publishers_info_by_topic('/leader/reference'))
+                and {f'/{r}' for r in scenario.robots} <= readers)
+    probe.spin_until(lambda: all(t in topics() for t in want) and endpoints_known(), 20,
+                     'the contract topics and their endpoints')
     have = topics()
     for topic, msg_type in want.items():
         assert have[topic] == [msg_type], topic
