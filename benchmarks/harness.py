@@ -112,11 +112,18 @@ class Team:
         self.procs[tag] = process
         return process
 
-    def start_followers(self, per_process=1, lockstep=False):
-        """Start the followers, ``per_process`` per process; return the tags."""
+    def start_followers(self, per_process=1, lockstep=False, team_transport=False):
+        """
+        Start the followers, ``per_process`` per process; return the tags.
+
+        ``team_transport``: ``follower_team`` processes (also of one follower) reading
+        ``/team/poses`` and answering on ``/team/wheel_voltages``.
+        """
         extra = ['-p', 'arm_on_start:=true'] + (['-p', 'lockstep:=true'] if lockstep else [])
+        if team_transport:
+            extra += ['-p', 'team_transport:=true']
         tags = []
-        if per_process == 1:
+        if per_process == 1 and not team_transport:
             for robot in self.robots:
                 self.start(robot, 'follower_controller', (), ['-r', f'__ns:=/{robot}', *extra])
                 tags.append(robot)

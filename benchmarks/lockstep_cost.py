@@ -40,11 +40,11 @@ from wmr_formation_ros.bringup.team import default_followers_per_process
 STAMP = re.compile(r'^\[\w+\] \[(\d+\.\d+)\] ')
 
 
-def step_cost(n, duration, per_process, executor='events', domain=None):
+def step_cost(n, duration, per_process, executor='events', domain=None, transport='per-robot'):
     """One lockstep run of ``n`` followers; return ms per step and CPU ms per step."""
     per = per_process or default_followers_per_process(n)
     with Team(n, executor, figure_eight=True, domain=domain) as team:
-        tags = team.start_followers(per, lockstep=True)
+        tags = team.start_followers(per, lockstep=True, team_transport=transport == 'team')
         team.start('virtual_leader', 'virtual_leader', (),
                    ['-p', 'lockstep:=true', '-p', 'use_sim_time:=true'])
         team.start('plant_simulator', 'plant_simulator', (),
@@ -114,6 +114,9 @@ def main():
     parser.add_argument('--run-args', default='1 --lockstep --no-progress',
                         help='arguments of the whole run')
     parser.add_argument('--domain', type=int, help='ROS_DOMAIN_ID (default: a free one)')
+    parser.add_argument('--transport', choices=('per-robot', 'team'), default='per-robot',
+                        help="'team': /team/poses and /team/wheel_voltages (follower_team); "
+                        'pass --transport team in --run-args for the whole run')
     parser.add_argument('--json', help='write all runs to this file')
     args = parser.parse_args()
     facts = machine()
@@ -126,7 +129,8 @@ def main():
               'simulator | leader | followers | CPU ms/step per follower |')
         print('|---|---|---|---|---|---|---|---|')
     for n in (int(x) for x in args.followers.split(',') if x):
-        runs = [step_cost(n, args.duration, args.per_process, args.executor, args.domain)
+        runs = [step_cost(n, args.duration, args.per_process, args.executor, args.domain,
+                          args.transport)
                 for _ in range(args.repeat)]
         report['step_cost'][n] = runs
 

@@ -67,10 +67,10 @@ def offline_rms(files, duration, window=5.0):
     return _last_rms(series['t'], series['e'], window)
 
 
-def run_once(n, duration, skip, executor, per_process, figure_eight=False):
+def run_once(n, duration, skip, executor, per_process, figure_eight=False, transport='per-robot'):
     """One real-time run; return the figures."""
     with Team(n, executor, figure_eight=figure_eight) as team:
-        tags = team.start_followers(per_process)
+        tags = team.start_followers(per_process, team_transport=transport == 'team')
         team.start('virtual_leader', 'virtual_leader')
         for tag in tags:
             team.wait_log(tag, 'controller, rho=', 120)
@@ -97,7 +97,8 @@ def run_once(n, duration, skip, executor, per_process, figure_eight=False):
     per_node = per_process if per_process > 1 else 1
     follower_cpu = [cpu[t] for t in tags]
     return {
-        'followers': n, 'per_process': per_process, 'periods': data['periods'],
+        'followers': n, 'per_process': per_process, 'transport': transport,
+        'periods': data['periods'],
         'missed': sum(data['missed'].values()), 'missed_by_robot': data['missed'],
         'missed_share': sum(data['missed'].values()) / max(1, n * data['periods']),
         'final_5s_rms_m': {'median': float(np.median(rms)), 'max': float(np.max(rms)),
@@ -175,6 +176,8 @@ def main():
     parser.add_argument('--per-process', type=int, default=1,
                         help='followers per process (> 1: follower_team); 0 = all in one; '
                         '-1 = the bringup default (one follower_team process per core)')
+    parser.add_argument('--transport', choices=('per-robot', 'team'), default='per-robot',
+                        help="'team': /team/poses and /team/wheel_voltages (follower_team)")
     parser.add_argument('--figure-eight', action='store_true',
                         help="the grid team of config/team_32_figure_eight.yaml's kind")
     parser.add_argument('--json', help='write the figures to this file')
@@ -200,7 +203,8 @@ def main():
         per = args.per_process or n
         if per < 0:
             per = default_followers_per_process(n)
-        r = run_once(n, args.duration, args.skip, args.executor, per, args.figure_eight)
+        r = run_once(n, args.duration, args.skip, args.executor, per, args.figure_eight,
+                     args.transport)
         out.append(r)
         lat, c, m = r['latency_us'], r['cpu_percent'], r['rss_mb']
         rms = r['final_5s_rms_m']

@@ -63,6 +63,22 @@ def test_the_run_groups_a_32_follower_team_by_core_unless_told(tmp_path, monkeyp
                            followers_per_process=1))
 
 
+def test_the_team_transport_runs_follower_team_processes_with_the_parameter(tmp_path):
+    team = prepare(RunOptions('1', output_dir=tmp_path, duration=1.0,
+                              followers_per_process=1, team_transport=True))
+    groups = [s for s in team.specs if s.executable == TEAM]
+    assert len(groups) == 4   # follower_team processes also for one follower each
+    assert all(('team_transport', True) in s.parameters for s in groups)
+    plain = prepare(RunOptions(str(TEAM_32), output_dir=tmp_path, duration=1.0))
+    assert not any(('team_transport', True) in s.parameters for s in plain.specs)
+    for wrong in ({'simulator': False, 'lockstep': False}, {'record': tmp_path / 'bag'},
+                  {'remaps': ('follower_1:pose:=/mocap/one',)}):
+        with pytest.raises(ValueError, match='--transport team needs the simulator'):
+            RunOptions(str(TEAM_32), output_dir=tmp_path, team_transport=True, **wrong)
+    with pytest.raises(ValueError, match='needs the plant simulator'):
+        team_specs(str(TEAM_32), simulator=False, team_transport=True)
+
+
 def test_participants_above_the_localhost_discovery_limit_are_refused():
     specs = team_specs(str(TEAM_32), followers_per_process=2)   # 16 + 2 processes
     check_participants(specs)

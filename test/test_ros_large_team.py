@@ -37,12 +37,14 @@ def _run(args, env, timeout):
 
 @pytest.mark.ros
 @pytest.mark.timeout(180)
+@pytest.mark.parametrize('transport', ['per-robot', 'team'])
 def test_32_followers_in_lockstep_complete_equal_offline_and_stop_without_force(
-        ros_env, tmp_path):
+        ros_env, tmp_path, transport):
     env = dict(ros_env)
     try:
         out, text = _run([str(TEAM_32), '--lockstep', '--duration', str(DURATION),
-                          '--output', str(tmp_path / 'run')], env, 170)
+                          '--transport', transport, '--output', str(tmp_path / 'run')],
+                         env, 170)
     finally:
         release_domain(env['ROS_DOMAIN_ID'])
     assert out.returncode == 0, text[-3000:]
@@ -52,6 +54,8 @@ def test_32_followers_in_lockstep_complete_equal_offline_and_stop_without_force(
     # the default layout: one follower_team process per core
     teams = sorted(p.name for p in (tmp_path / 'run' / 'logs').glob('follower_team_*.log'))
     assert teams == [f'follower_team_{k + 1}.log' for k in range(min(32, os.cpu_count()))]
+    team_log = (tmp_path / 'run' / 'logs' / teams[0]).read_text()
+    assert ('team transport for' in team_log) == (transport == 'team'), team_log[-3000:]
     series = load_series(tmp_path / 'run')
     offline = simulate(Scenario.load(TEAM_32), 'proposed', duration=DURATION)
     assert series['pose'].shape == offline.series['pose'].shape == (200, 32, 3)

@@ -179,11 +179,18 @@ class Monitor:
         call_trigger(self.node, contract.START_SERVICE, self.spin, timeout,
                      lambda: bool(stop['count']), resend=START_RESEND)
 
-    def followers_publishing(self):
-        """Real names of the per-robot topics whose publishers the bringup waits for."""
-        wait = (contract.WHEEL_VOLTAGES, contract.CONTROLLER_STATE, contract.GROUND_TRUTH)
-        return [name for name, topic in self.topics.items()
-                if name in self.owner and topic in wait]
+    def followers_publishing(self, team_transport=False):
+        """
+        Real names of the topics whose publishers the bringup waits for.
+
+        Per robot ``wheel_voltages`` (with ``team_transport``: ``/team/wheel_voltages``
+        instead), ``controller_state`` and ``ground_truth``.
+        """
+        wait = (contract.CONTROLLER_STATE, contract.GROUND_TRUTH) + (
+            () if team_transport else (contract.WHEEL_VOLTAGES,))
+        names = [name for name, topic in self.topics.items()
+                 if name in self.owner and topic in wait]
+        return names + ([contract.TEAM_WHEEL_VOLTAGES.name] if team_transport else [])
 
     def matched(self, names):
         """Return whether every topic of ``names`` has a (matched) publisher."""

@@ -95,6 +95,10 @@ class RunOptions:
         ``visualizer``, robot names); empty: all.  Needs real time.
     remaps : tuple of str
         Per-robot remaps ``ROBOT:FROM:=TO`` (:func:`wmr_formation_ros.bringup.team.parse_remap`).
+    team_transport : bool
+        Simulation: the followers read ``/team/poses`` and answer on ``/team/wheel_voltages``
+        (:mod:`wmr_formation_ros.nodes.follower_team`; issue #21).  Not with ``record`` (the
+        bag holds the per-robot topics) or remaps.
     arm : bool
         Without simulator, arm every follower once all are ready (needs the recorder).
     arm_timeout : float
@@ -120,6 +124,7 @@ class RunOptions:
     executor: str = None
     only: tuple = ()
     remaps: tuple = ()
+    team_transport: bool = False
     arm: bool = True
     arm_timeout: float = 60.0
     start_leader: bool = False
@@ -154,6 +159,10 @@ class RunOptions:
                              'runs in one bringup)')
         if self.record is not None and not self.recorder:
             raise ValueError('--record needs the recorder part (--only ...,recorder)')
+        if self.team_transport and (not self.simulator or self.record is not None
+                                    or self.remaps):
+            raise ValueError('--transport team needs the simulator and works without --record '
+                             '(the bag holds the per-robot topics) and without --remap')
         if self.record is not None and self.record.exists():
             raise ValueError(f'{self.record} exists; rosbag2 needs a new directory')
 
@@ -244,7 +253,8 @@ def prepare(options):
                        duration, record_npz, extra, options.visualize,
                        wait_for_start=options.lockstep,
                        followers_per_process=per,
-                       remaps=options.remaps, state_record_dir=states_dir)
+                       remaps=options.remaps, state_record_dir=states_dir,
+                       team_transport=options.team_transport)
     if options.only:
         specs = select_parts(specs, options.only, scenario.robots)
         if not any(s.executable == 'plant_simulator' for s in specs):
@@ -321,7 +331,8 @@ def run_team(options, team, env, network, bag=None, stream=sys.stdout):
         first = [s for s in team.specs if s not in last]
         children = [_start(spec, env, log_dir) for spec in first]
         # every follower's publishers (and the simulator's), where the remaps put them
-        _wait_for(monitor, children, monitor.followers_publishing(), stop)
+        _wait_for(monitor, children, monitor.followers_publishing(options.team_transport),
+                  stop)
         children += [_start(spec, env, log_dir) for spec in last]
         _wait_for(monitor, children, [contract.REFERENCE.name], stop)
         if not options.simulator and options.arm:

@@ -370,7 +370,8 @@ def neighbour_remaps(topics, robot):
 
 def team_specs(config, variant='default', simulator=True, lockstep=False, duration=None,
                record_path=None, extra=(), visualizer=False, wait_for_start=False,
-               followers_per_process=1, remaps=(), state_record_dir=None, guard=None):
+               followers_per_process=1, remaps=(), state_record_dir=None, guard=None,
+               team_transport=False):
     """
     Return the ordered :class:`ProcessSpec` list of a team.
 
@@ -406,6 +407,10 @@ def team_specs(config, variant='default', simulator=True, lockstep=False, durati
         Start the ``team_guard`` (issue #19: geometry, follower silence, the team stop
         latch); default: on hardware when the configuration has an arena (a lab file),
         never with the simulator unless asked.
+    team_transport : bool
+        The followers run in ``follower_team`` processes (also with
+        ``followers_per_process`` 1) with the team transport (``/team/poses`` in,
+        ``/team/wheel_voltages`` out; issue #21).  Needs the simulator; no remaps.
 
     Returns
     -------
@@ -415,8 +420,9 @@ def team_specs(config, variant='default', simulator=True, lockstep=False, durati
     Raises
     ------
     ValueError
-        Lockstep without the simulator (only it can drive ``/clock``), or
-        ``followers_per_process`` < 1.
+        Lockstep without the simulator (only it can drive ``/clock``),
+        ``followers_per_process`` < 1, or the team transport without the simulator or
+        with remaps.
 
     """
     if lockstep and not simulator:
@@ -448,6 +454,10 @@ def team_specs(config, variant='default', simulator=True, lockstep=False, durati
     if per < 1:
         raise ValueError(f'followers_per_process must be >= 1, not {per}')
     remaps = [r if isinstance(r, Remap) else parse_remap(r) for r in remaps]
+    if team_transport and not simulator:
+        raise ValueError('the team transport needs the plant simulator (it writes /team/poses)')
+    if team_transport and remaps:
+        raise ValueError('per-robot remaps do not apply with the team transport')
     topics = team_topics(scenario.robots, remaps, simulator)   # ValueError: bad remaps
     neighbours = safety_neighbours(scenario)
     if neighbours is not None:   # the filter hears the team (issue #22)
@@ -457,7 +467,9 @@ def team_specs(config, variant='default', simulator=True, lockstep=False, durati
 
     def heard(robot):   # the neighbours' pose remaps of robot's follower
         return neighbour_remaps(topics, robot) if filtered else ()
-    if per == 1:
+    if team_transport:
+        follower_params += (('team_transport', True),)
+    if per == 1 and not team_transport:
         for robot in scenario.robots:
             specs.append(ProcessSpec('follower_controller', 'follower_controller',
                                      f'/{robot}', files, follower_params,

@@ -81,13 +81,23 @@ MARKERS = Topic('/formation/markers', 'visualization_msgs/msg/MarkerArray', RELI
 # leader pauses; false = released, nobody moves until armed again) and the operator heartbeat
 TEAM_ESTOP = Topic('/team/estop', 'std_msgs/msg/Bool', QoS(depth=1, transient_local=True))
 TEAM_HEARTBEAT = Topic('/team/heartbeat', 'std_msgs/msg/Empty', RELIABLE)
+# the team transport of a simulation (issue #21, opt-in: ``follower_team`` with
+# ``team_transport: true``): one message per step for the whole team instead of one per robot.
+# /team/poses: the poses the simulator measured, joint_names = robots, transforms[i] = robot
+# i's pose (z = 0, yaw quaternion), header = the step's stamp and world frame; published only
+# while read, as each robot's own ``pose`` is.  /team/wheel_voltages: the commands of the
+# followers of one process, name = '<robot>/<right wheel joint>', '<robot>/<left wheel joint>'
+# per robot (right first), effort = volts, header.stamp = the pose step answered.
+TEAM_POSES = Topic('/team/poses', 'sensor_msgs/msg/MultiDOFJointState', SENSOR_DATA)
+TEAM_WHEEL_VOLTAGES = Topic('/team/wheel_voltages', 'sensor_msgs/msg/JointState', RELIABLE)
 # written by the bag writer only (the parameter files' contents)
 CONFIG = Topic('/formation/config', 'std_msgs/msg/String', QoS(depth=1, transient_local=True))
 
 ROBOT_TOPICS = (POSE, WHEEL_VOLTAGES, CONTROLLER_STATE, GROUND_TRUTH)
 BY_NAME = {t.name: t for t in (POSE, GROUND_TRUTH, WHEEL_VOLTAGES, WHEEL_VOLTAGES_STAMPED,
                                CONTROLLER_STATE, REFERENCE, CLOCK, DIAGNOSTICS, MARKERS,
-                               CONFIG, TEAM_ESTOP, TEAM_HEARTBEAT)}
+                               CONFIG, TEAM_ESTOP, TEAM_HEARTBEAT, TEAM_POSES,
+                               TEAM_WHEEL_VOLTAGES)}
 
 START_SERVICE = '/plant_simulator/start'   # std_srvs/srv/Trigger of a lockstep simulator
 # std_srvs/srv/Trigger services of the team_guard node (issue #19)
@@ -167,6 +177,11 @@ _REQUESTS = {
                                'a node that starts after a team stop must still see it: '
                                'the stop latch needs a reliable, transient-local publisher'),
     (TEAM_HEARTBEAT.name, False): (ANY_PUBLISHER, 'only its arrival time counts'),
+    (TEAM_POSES.name, False): (SENSOR_DATA, 'the newest poses matter'),
+    (TEAM_POSES.name, True): (SENSOR_DATA, 'the simulator re-sends lost poses'),
+    (TEAM_WHEEL_VOLTAGES.name, False): (ANY_PUBLISHER, 'as wheel_voltages'),
+    (TEAM_WHEEL_VOLTAGES.name, True): (RELIABLE, 'lockstep waits for one command per robot '
+                                       'and step'),
     (WHEEL_VOLTAGES_STAMPED.name, False): (ANY_PUBLISHER, 'a stale command is rejected by '
                                            'its stamp; the newest one is held'),
 }

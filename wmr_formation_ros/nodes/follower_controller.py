@@ -70,6 +70,7 @@ from ..supervision.parameter_changes import (apply_change, armed_refusal, build,
                                              condition_55_lines, plan_change)
 from ..supervision.pose_age import PoseAges
 from ..supervision.supervisor import Action, FollowerSupervisor, SafetyLimits
+from ..supervision.team_transport import command_names
 
 NAME = 'follower_controller'
 DIAGNOSTICS_PERIOD_S = 1.0
@@ -79,7 +80,8 @@ D, B, S = Parameter.Type.DOUBLE, Parameter.Type.BOOL, Parameter.Type.STRING
 class FollowerController(FormationNode):
     """ROS wrapper of one follower's formation controller."""
 
-    def __init__(self, namespace=None, remaps=()):
+    def __init__(self, namespace=None, remaps=(), team=None):
+        self.team = team   # a follower_team's TeamTransport (None: this node's own topics)
         kwargs = {} if namespace is None else {'namespace': namespace}
         if remaps:   # this node only (a follower_team hosts several)
             kwargs['cli_args'] = ['--ros-args'] + [
@@ -124,11 +126,15 @@ class FollowerController(FormationNode):
 
     def _create_publishers(self, view):
         """Create ``wheel_voltages`` (+ stamped), ``controller_state``, ``/diagnostics``."""
-        self.pub = self.create_publisher(Float64MultiArray, contract.WHEEL_VOLTAGES.name,
-                                         qos.VOLTAGES)
-        self.voltage_msg = Float64MultiArray()   # refilled per command (no construction)
         check_joint_names(view['joint_names'])
         self.joint_names = list(view['joint_names'])
+        self.pub = None   # with the team transport: the team's /team/wheel_voltages
+        if self.team is None:
+            self.pub = self.create_publisher(Float64MultiArray, contract.WHEEL_VOLTAGES.name,
+                                             qos.VOLTAGES)
+        else:
+            self.command_names = command_names(self.robot, self.joint_names)
+        self.voltage_msg = Float64MultiArray()   # refilled per command (no construction)
         self.stamped_pub = self.create_publisher(   # the same voltages, stamped (issue #19)
             JointState, contract.WHEEL_VOLTAGES_STAMPED.name,
             qos.of(contract.WHEEL_VOLTAGES_STAMPED))
@@ -144,6 +150,22 @@ class FollowerController(FormationNode):
                                       self._publish_diagnostics)
         lockstep = self.sup.lockstep
         pose_class, self.to_pose_stamped = pose_message(view['pose_type'])
+        self.ref_sub = None
+        # the team transport delivers the reference and the poses (own, neighbours')
+        self.team_inputs = (guard(self._on_reference, 'the reference callback'),
+                            guard(self.take_pose, 'the pose callback'),
+                            guard(self.take_neighbour_pose, 'a neighbour pose callback'))
+        if self.team is not None:
+            self.team.register(self)
+        else:
+            self._subscribe_own_inputs(pose_class, lockstep)
+        self.create_subscription(   # the team stop latch (issue #19)
+            Bool, contract.TEAM_ESTOP.name, guard(self._on_team_stop, 'the team stop callback'),
+            **self.qos_reports.subscription_kwargs(contract.requested(contract.TEAM_ESTOP)))
+
+    def _subscribe_own_inputs(self, pose_class, lockstep):
+        """Subscribe ``/leader/reference``, ``pose`` and the neighbours' poses."""
+        guard = self._guarded
         self.ref_sub = self.create_subscription(
             MultiDOFJointTrajectory, contract.REFERENCE.name,
             guard(self._on_reference, 'the reference callback'),
@@ -161,9 +183,11 @@ class FollowerController(FormationNode):
                                          f'the pose callback of neighbour {name}'),
                 **self.qos_reports.subscription_kwargs(
                     contract.requested(contract.POSE, lockstep), topic))
-        self.create_subscription(   # the team stop latch (issue #19)
-            Bool, contract.TEAM_ESTOP.name, guard(self._on_team_stop, 'the team stop callback'),
-            **self.qos_reports.subscription_kwargs(contract.requested(contract.TEAM_ESTOP)))
+
+    def _reference_publishers(self):
+        """Return the number of ``/leader/reference`` publishers this follower hears."""
+        sub = self.ref_sub if self.team is None else self.team.ref_sub
+        return sub.get_publisher_count() if sub is not None else 0
 
     def _create_services_and_timers(self, view):
         """Add the parameter callbacks, ``~/arm``/``~/disarm``, watchdog and diagnostics."""
@@ -279,7 +303,7 @@ class FollowerController(FormationNode):
     # -- inputs: convert, ask the supervisor, act ---------------------------
     def _on_reference(self, msg):
         now, steady = self._now(), self._steady()
-        self.sup.reference_publishers(self.ref_sub.get_publisher_count(), steady, now)
+        self.sup.reference_publishers(self._reference_publishers(), steady, now)
         try:
             stamp, frame, ref = msg_to_reference(msg, self.quaternion_tolerance)
             error = None
@@ -301,6 +325,10 @@ class FollowerController(FormationNode):
             error = None
         except ValueError as exc:
             frame, pose, error = None, None, str(exc)
+        self.take_neighbour_pose(name, stamp, frame, pose, error)
+
+    def take_neighbour_pose(self, name, stamp, frame, pose, error=None):
+        """Take a neighbour's pose (parsed, or ``error``): to the filter's neighbours, then act."""
         now, steady = self._now(), self._steady()
         self.neighbours.on_pose(name, stamp, frame, pose, now, steady, error)
         self._act(self.sup.neighbour_arrived(now, steady))
@@ -308,14 +336,18 @@ class FollowerController(FormationNode):
     def _on_pose(self, msg):
         msg = self.to_pose_stamped(msg)
         stamp = time_to_ns(msg.header.stamp)
-        now, steady = self._now(), self._steady()
-        if not self.sup.lockstep:   # lockstep stamps are simulated time, not this clock
-            self.ages.add(now, stamp)
         try:
             stamp, frame, pose = msg_to_pose(msg, self.quaternion_tolerance)
             error = None
         except ValueError as exc:
             frame, pose, error = None, None, str(exc)
+        self.take_pose(stamp, frame, pose, error)
+
+    def take_pose(self, stamp, frame, pose, error=None):
+        """Take this robot's pose (parsed, or ``error`` with the stamp): the supervisor decides."""
+        now, steady = self._now(), self._steady()
+        if not self.sup.lockstep:   # lockstep stamps are simulated time, not this clock
+            self.ages.add(now, stamp)
         self._act(self.sup.on_pose(stamp, frame, pose, now, steady, error))
 
     def _watchdog(self):
@@ -391,8 +423,16 @@ class FollowerController(FormationNode):
         self._publish_voltages(np.zeros(2), stamp_ns)
 
     def _publish_voltages(self, u, stamp_ns=None):
-        """Publish ``wheel_voltages`` and, while subscribed, ``wheel_voltages_stamped``."""
-        self.pub.publish(voltages_to_msg(u, self.voltage_msg))
+        """
+        Publish ``wheel_voltages`` and, while subscribed, ``wheel_voltages_stamped``.
+
+        With the team transport the command goes into the team's ``/team/wheel_voltages``.
+        """
+        if self.team is None:
+            self.pub.publish(voltages_to_msg(u, self.voltage_msg))
+        else:
+            self.team.command(self.command_names, u,
+                              self._now() if stamp_ns is None else stamp_ns)
         if self.stamped_pub.get_subscription_count():
             stamp = self._now() if stamp_ns is None else stamp_ns
             self.stamped_pub.publish(voltages_to_joint_state(u, stamp, self.joint_names))
@@ -405,7 +445,7 @@ class FollowerController(FormationNode):
             self.state_pub.publish(Float64MultiArray(data=array('d', row)))
 
     def _on_diagnostics_timer(self):
-        self.sup.reference_publishers(self.ref_sub.get_publisher_count(), self._steady(),
+        self.sup.reference_publishers(self._reference_publishers(), self._steady(),
                                       self._now())
         self._flush()
         self._publish_diagnostics()
@@ -433,7 +473,7 @@ class FollowerController(FormationNode):
             if mode.reports_values and self.last_row is not None else {},
             (('armed', str(self.sup.armed).lower()), ('ready', str(self.sup.ready).lower()),
              ('team_stop', str(self.sup.team_stopped).lower()),
-             ('reference_publishers', str(self.ref_sub.get_publisher_count())),
+             ('reference_publishers', str(self._reference_publishers())),
              ('poses_repeated', str(self.sup.dropped['repeated'])),
              ('poses_out_of_order', str(self.sup.dropped['out_of_order'])),
              ('pose_age_p50_ms', 'nan' if ages is None else f'{ages[0] / 1e6:.3f}'),
@@ -447,7 +487,7 @@ class FollowerController(FormationNode):
     def on_exit(self):
         """Stop the robot: publish zero voltages and wait briefly; write the state record."""
         self.publish_zero()
-        self.pub.wait_for_all_acked(Duration(seconds=1.0))
+        (self.pub or self.team.pub).wait_for_all_acked(Duration(seconds=1.0))
         self.stamped_pub.wait_for_all_acked(Duration(seconds=1.0))
         if self.state_record is not None:   # after the zero voltages: they come first
             try:

@@ -56,6 +56,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState, MultiDOFJointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
@@ -67,7 +68,7 @@ from ..interface.diagnostics import ERROR
 from ..interface.record import Recorder
 from ..ros import qos
 from ..ros.conversions import (clock_msg, msg_to_reference, odometry_msg, pose_to_msg,
-                               reference_leader_ns)
+                               reference_leader_ns, team_poses_to_msg)
 from ..ros.graph_report import QoSReports, status_array
 from ..ros.parameters import ParameterSet, Spec
 from ..ros.runtime import FormationNode, main_for
@@ -76,6 +77,7 @@ from ..supervision.lockstep import EXIT_STALLED, LockstepStepper
 from ..supervision.loop_stats import LoopStats
 from ..supervision.plant_supervisor import (CommandHold, Connection, LockstepStart, speed_line,
                                             stall_report, Start)
+from ..supervision.team_transport import TeamCommands
 
 NAME = 'plant_simulator'
 MODES = ('realtime', 'lockstep')
@@ -138,6 +140,11 @@ class PlantSimulatorBase(FormationNode):
             for r in self.robots]
         self.truth_pubs = [self.create_publisher(Odometry, f'{r}/{contract.GROUND_TRUTH.name}',
                                                  qos.GROUND_TRUTH) for r in self.robots]
+        # the team transport (issue #21): every pose in one message, while it is read
+        self.team_pose_pub = self.create_publisher(MultiDOFJointState, contract.TEAM_POSES.name,
+                                                   qos.of(contract.TEAM_POSES))
+        self.team_pose_msg = team_poses_to_msg(self.initial_poses, 0, self.frame, self.robots)
+        self.team_commands = TeamCommands(self.robots)
         # best effort + volatile in real time (every publisher matches); lockstep needs
         # reliable commands (contract.requested) and reports the publishers it refuses
         self.diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS.name,
@@ -148,10 +155,15 @@ class PlantSimulatorBase(FormationNode):
         self.voltage_subs = [
             self.create_subscription(
                 Float64MultiArray, f'{r}/{contract.WHEEL_VOLTAGES.name}',
-                lambda msg, i=i: self._on_voltages(i, msg),
+                lambda msg, i=i: self._on_voltage_msg(i, msg),
                 **self.qos_reports.subscription_kwargs(commands,
                                                        f'{r}/{contract.WHEEL_VOLTAGES.name}'))
             for i, r in enumerate(self.robots)]
+        team = contract.TEAM_WHEEL_VOLTAGES.name
+        self.team_voltage_sub = self.create_subscription(
+            JointState, team, self._on_team_voltages,
+            **self.qos_reports.subscription_kwargs(
+                contract.requested(contract.TEAM_WHEEL_VOLTAGES, lockstep), team))
         if self.recorder is not None:
             self.create_subscription(
                 MultiDOFJointTrajectory, contract.REFERENCE.name, self._on_reference,
@@ -171,13 +183,26 @@ class PlantSimulatorBase(FormationNode):
         """Node clock a command's time-out runs from (None: no time-out)."""
         return None
 
-    def _on_voltages(self, i, msg):
-        reason = self.hold.command(i, msg.data, self._command_ns())
+    def _on_voltage_msg(self, i, msg):
+        self._on_voltages(i, msg.data)
+
+    def _on_voltages(self, i, data):
+        reason = self.hold.command(i, data, self._command_ns())
         if reason is not None:
             warning = self.hold.rejection_warning(i, reason, self.steady.now().nanoseconds)
             if warning is not None:
                 self.get_logger().warning(warning)
         self._answered(i, reason is None)
+
+    def _on_team_voltages(self, msg):
+        """``/team/wheel_voltages``: each entry is its robot's command, as on its own topic."""
+        commands, problems = self.team_commands.parse(msg.name, msg.effort)
+        if problems:
+            warning = self.hold.team_warning('; '.join(problems), self.steady.now().nanoseconds)
+            if warning is not None:
+                self.get_logger().warning(warning)
+        for i, data in commands:
+            self._on_voltages(i, data)
 
     def _answered(self, i, accepted):
         """Robot ``i`` sent a command (``accepted``: valid, now held); the mode's reaction."""
@@ -206,15 +231,29 @@ class PlantSimulatorBase(FormationNode):
         orientation.z, orientation.w = math.sin(half), math.cos(half)
         return msg
 
+    def _publish_poses(self, measured, stamp_ns, robots=None):
+        """
+        Publish the measured poses where they are read: each robot's ``pose``, ``/team/poses``.
+
+        ``robots``: the indices whose own ``pose`` is published (None: all).
+        """
+        if self.team_pose_pub.get_subscription_count():
+            self.team_pose_pub.publish(team_poses_to_msg(measured, stamp_ns, self.frame,
+                                                         self.robots, self.team_pose_msg))
+        for i in range(len(self.robots)) if robots is None else robots:
+            if self.pose_pubs[i].get_subscription_count():
+                self.pose_pubs[i].publish(self._pose_msg(i, measured[i], stamp_ns))
+
     def _publish(self, stamp_ns):
         """Measure and publish every robot's pose and ground truth; return measured."""
         measured = self.world.measure()
         p, v = self.world.plant.p, self.world.plant.v
         stats = self.stats
-        for i, robot in enumerate(self.robots):
-            if stats is not None:
+        if stats is not None:
+            for i in range(len(self.robots)):
                 stats.published(i)
-            self.pose_pubs[i].publish(self._pose_msg(i, measured[i], stamp_ns))
+        self._publish_poses(measured, stamp_ns)
+        for i, robot in enumerate(self.robots):
             if self.truth_pubs[i].get_subscription_count():   # skip the work if unread
                 self.truth_pubs[i].publish(odometry_msg(p[i], v[i], stamp_ns, self.frame,
                                                         f'{robot}/base_link'))
@@ -306,10 +345,29 @@ class LockstepPlantSimulator(PlantSimulatorBase):
 
     def _connection(self):
         """Return what the simulator sees of its team in the graph now."""
-        return Connection(tuple(p.get_subscription_count() > 0 for p in self.pose_pubs),
-                          tuple(s.get_publisher_count() > 0 for s in self.voltage_subs),
+        team = self._team_connected()
+        return Connection(tuple(p.get_subscription_count() > 0 or t
+                                for p, t in zip(self.pose_pubs, team)),
+                          tuple(s.get_publisher_count() > 0 or t
+                                for s, t in zip(self.voltage_subs, team)),
                           self.clock_pub.get_subscription_count() > 0
                           and self.count_publishers(contract.REFERENCE.name) > 0)
+
+    def _team_connected(self):
+        """
+        Return, per robot, whether the team transport serves it.
+
+        That is: a node in its namespace, a ``/team/poses`` reader and a
+        ``/team/wheel_voltages`` writer in the graph.
+
+        The graph does not say which process reads for which robot; a process that
+        matched later gets the step's poses again (the re-send of a late step).
+        """
+        if not (self.team_pose_pub.get_subscription_count()
+                and self.team_voltage_sub.get_publisher_count()):
+            return (False,) * len(self.robots)
+        namespaces = {ns.strip('/') for _name, ns in self.get_node_names_and_namespaces()}
+        return tuple(r in namespaces for r in self.robots)
 
     def _on_start(self, _request, response):
         """``~/start``: allow the lockstep run to take step 0 once the team is connected."""
@@ -350,9 +408,8 @@ class LockstepPlantSimulator(PlantSimulatorBase):
         # the same measurements again (a lost best-effort pose): every robot's, since a
         # filtering follower also waits for its neighbours' poses of the step (issue #22;
         # a follower that answered ignores the repeat)
-        for i in (range(len(self.pose_pubs)) if tick.resend else ()):
-            self.pose_pubs[i].publish(pose_to_msg(self.measured[i], self.stepper.stamp_ns,
-                                                  self.frame))
+        if tick.resend:
+            self._publish_poses(self.measured, self.stepper.stamp_ns)
         if tick.timed_out:
             self._listen_to_diagnostics()
             missing = [self.robots[i] for i in tick.timed_out]

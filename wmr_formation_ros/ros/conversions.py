@@ -15,7 +15,7 @@ from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped, Transform,
 from nav_msgs.msg import Odometry
 import numpy as np
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import JointState, MultiDOFJointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
@@ -161,6 +161,54 @@ def _same(msg):
 
 def _pose_of_stamped_covariance(msg):
     return PoseStamped(header=msg.header, pose=msg.pose.pose)
+
+
+def team_poses_to_msg(poses, stamp_ns, frame_id, robots, msg=None):
+    """
+    Poses ``(N, 3)`` of ``robots`` to ``/team/poses`` (``MultiDOFJointState``).
+
+    ``joint_names`` = ``robots``, ``transforms[i]`` = robot i's pose (translation x, y;
+    yaw quaternion), twist and wrench empty.  ``msg``: a message this function built
+    before for the same robots, refilled and returned (no message construction per step).
+    """
+    if msg is None:
+        msg = MultiDOFJointState(joint_names=list(robots),
+                                 transforms=[Transform() for _ in robots])
+    stamp = msg.header.stamp
+    stamp.sec, stamp.nanosec = divmod(int(stamp_ns), NS_PER_S)
+    msg.header.frame_id = frame_id
+    for transform, pose in zip(msg.transforms, poses):
+        transform.translation.x, transform.translation.y = float(pose[0]), float(pose[1])
+        half = 0.5 * float(pose[2])   # _set_quaternion's operations (z and w only)
+        transform.rotation.z, transform.rotation.w = math.sin(half), math.cos(half)
+    return msg
+
+
+def team_pose_at(msg, i, quaternion_tolerance=QUATERNION_TOLERANCE):
+    """Parse entry ``i`` of ``/team/poses``; return the pose (3,) (ValueError as a pose's)."""
+    if len(msg.transforms) != len(msg.joint_names):
+        raise ValueError(f'team poses: {len(msg.joint_names)} names but '
+                         f'{len(msg.transforms)} transforms')
+    translation = msg.transforms[i].translation
+    pose = position_of([translation.x, translation.y, 0.0], 'pose position')
+    if not math.isfinite(translation.z):
+        raise ValueError('pose position: non-finite z')
+    pose[2] = _yaw(msg.transforms[i].rotation, 'pose', quaternion_tolerance)
+    return pose
+
+
+def team_voltages_to_msg(names, efforts, stamp_ns, msg=None):
+    """
+    Commands of several robots to ``/team/wheel_voltages`` (``JointState``).
+
+    ``names``/``efforts``: two entries per robot (:func:`..supervision.team_transport.
+    command_names`, right wheel first, volts); ``header.stamp`` = ``stamp_ns``.
+    """
+    msg = JointState() if msg is None else msg
+    msg.name, msg.effort = list(names), array('d', efforts)
+    stamp = msg.header.stamp
+    stamp.sec, stamp.nanosec = divmod(int(stamp_ns), NS_PER_S)
+    return msg
 
 
 def voltages_to_msg(u, msg=None):

@@ -63,6 +63,7 @@ class CommandHold:
         self.last_ns = [None] * n          # node clock of each robot's last valid command
         self.braking = [False] * n         # braked by the time-out, no valid command since
         self.logs = [BurstLog(throttle_s) for _ in range(n)]
+        self.team_log = BurstLog(throttle_s)   # /team/wheel_voltages entries of no robot
 
     def command(self, i, data, now_ns=None):
         """
@@ -87,6 +88,12 @@ class CommandHold:
         """Return the warning to log for robot ``i``'s rejection at ``steady_ns``, or None."""
         if self.logs[i].reject(steady_ns):
             return f'{self.robots[i]}: {reason}; braking (zero voltages)'
+        return None
+
+    def team_warning(self, problems, steady_ns):
+        """Return the warning to log for unusable ``/team/wheel_voltages`` entries, or None."""
+        if self.team_log.reject(steady_ns):
+            return f'/team/wheel_voltages: {problems}; those entries ignored'
         return None
 
     def expire(self, now_ns):
