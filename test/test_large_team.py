@@ -8,6 +8,7 @@ from ros_test_utils import CONFIG
 from wmr_formation_ros.bringup import team as team_module
 from wmr_formation_ros.bringup.run import prepare, RunOptions
 from wmr_formation_ros.bringup.team import (check_participants, default_followers_per_process,
+                                            default_team_transport,
                                             figure_eight_team, MAX_LOCAL_PARTICIPANTS,
                                             ParticipantLimit, TEAM, team_specs)
 from wmr_formation_ros.core.formation import jacobian_condition, output, validate_formation
@@ -69,8 +70,20 @@ def test_the_team_transport_runs_follower_team_processes_with_the_parameter(tmp_
     groups = [s for s in team.specs if s.executable == TEAM]
     assert len(groups) == 4   # follower_team processes also for one follower each
     assert all(('team_transport', True) in s.parameters for s in groups)
-    plain = prepare(RunOptions(str(TEAM_32), output_dir=tmp_path, duration=1.0))
+    plain = prepare(RunOptions('1', output_dir=tmp_path, duration=1.0))
+    assert not plain.team_transport   # 4 followers: the per-robot contract
     assert not any(('team_transport', True) in s.parameters for s in plain.specs)
+    large = prepare(RunOptions(str(TEAM_32), output_dir=tmp_path, duration=1.0))
+    assert large.team_transport   # 32 followers: the team transport unless told
+    assert all(('team_transport', True) in s.parameters for s in large.specs
+               if s.executable == TEAM)
+    told = prepare(RunOptions(str(TEAM_32), output_dir=tmp_path, duration=1.0,
+                              team_transport=False))
+    assert not told.team_transport
+    assert default_team_transport(16) and not default_team_transport(15)
+    assert not default_team_transport(32, simulator=False)
+    assert not default_team_transport(32, bag=True)
+    assert not default_team_transport(32, remaps=('follower_1:pose:=/x',))
     for wrong in ({'simulator': False, 'lockstep': False}, {'record': tmp_path / 'bag'},
                   {'remaps': ('follower_1:pose:=/mocap/one',)}):
         with pytest.raises(ValueError, match='--transport team needs the simulator'):

@@ -39,8 +39,9 @@ import time
 
 from .network import network_env
 from .processes import forced, node_command, NodeProcess, stop_processes
-from .team import (check_participants, default_followers_per_process, GUARD, load, RECORDER,
-                   replicated_file, select_parts, team_specs, VISUALIZER)
+from .team import (check_participants, default_followers_per_process, default_team_transport,
+                   GUARD, load, RECORDER, replicated_file, select_parts, team_specs,
+                   VISUALIZER)
 from ..core.metrics import compute_metrics
 from ..interface import contract
 from ..interface.diagnostics import read_state_records, state_at
@@ -95,10 +96,11 @@ class RunOptions:
         ``visualizer``, robot names); empty: all.  Needs real time.
     remaps : tuple of str
         Per-robot remaps ``ROBOT:FROM:=TO`` (:func:`wmr_formation_ros.bringup.team.parse_remap`).
-    team_transport : bool
+    team_transport : bool, optional
         Simulation: the followers read ``/team/poses`` and answer on ``/team/wheel_voltages``
         (:mod:`wmr_formation_ros.nodes.follower_team`; issue #21).  Not with ``record`` (the
-        bag holds the per-robot topics) or remaps.
+        bag holds the per-robot topics) or remaps.  None:
+        :func:`wmr_formation_ros.bringup.team.default_team_transport` (teams of 16 or more).
     arm : bool
         Without simulator, arm every follower once all are ready (needs the recorder).
     arm_timeout : float
@@ -124,7 +126,7 @@ class RunOptions:
     executor: str = None
     only: tuple = ()
     remaps: tuple = ()
-    team_transport: bool = False
+    team_transport: bool = None
     arm: bool = True
     arm_timeout: float = 60.0
     start_leader: bool = False
@@ -188,6 +190,7 @@ class Team:
     record_npz: Path = None
     states_dir: Path = None   # the followers' controller-state records (no bag, local team)
     topics: dict = None   # {robot: {contract name: real topic}} after the remaps
+    team_transport: bool = False   # the followers use /team/poses and /team/wheel_voltages
 
     @property
     def robots(self):
@@ -249,12 +252,16 @@ def prepare(options):
         options.simulator and options.record is None and not options.only) else None
     per = options.followers_per_process or default_followers_per_process(
         len(scenario.robots), options.simulator)
+    team_transport = options.team_transport
+    if team_transport is None:
+        team_transport = default_team_transport(len(scenario.robots), options.simulator,
+                                                options.record is not None, options.remaps)
     specs = team_specs(options.config, options.variant, options.simulator, options.lockstep,
                        duration, record_npz, extra, options.visualize,
                        wait_for_start=options.lockstep,
                        followers_per_process=per,
                        remaps=options.remaps, state_record_dir=states_dir,
-                       team_transport=options.team_transport)
+                       team_transport=team_transport)
     if options.only:
         specs = select_parts(specs, options.only, scenario.robots)
         if not any(s.executable == 'plant_simulator' for s in specs):
@@ -262,7 +269,8 @@ def prepare(options):
     elif options.simulator:   # isolated: localhost discovery (bringup.network)
         check_participants(specs, others=1 if options.recorder else 0)
     topics = team_topics(scenario.robots, options.remaps, options.simulator)
-    return Team(files, scenario, duration, specs, record_npz, states_dir, topics)
+    return Team(files, scenario, duration, specs, record_npz, states_dir, topics,
+                team_transport)
 
 
 def _start(spec, env, log_dir):
@@ -300,8 +308,9 @@ def run_team(options, team, env, network, bag=None, stream=sys.stdout):
     domain_id = network.domain_id
     robots = team.robots
     part = '' if not options.only else f', part {",".join(options.only)}'
+    transport = ', team transport' if team.team_transport else ''
     print(f'team {robots} ({options.mode}, '
-          f'{"simulator" if options.simulator else "hardware"}{part}) on '
+          f'{"simulator" if options.simulator else "hardware"}{part}{transport}) on '
           f'{network.describe()}; logs in {log_dir}', file=stream, flush=True)
     if not options.recorder:
         return _run_part(options, team, env, log_dir, domain_id, stream)
@@ -331,7 +340,7 @@ def run_team(options, team, env, network, bag=None, stream=sys.stdout):
         first = [s for s in team.specs if s not in last]
         children = [_start(spec, env, log_dir) for spec in first]
         # every follower's publishers (and the simulator's), where the remaps put them
-        _wait_for(monitor, children, monitor.followers_publishing(options.team_transport),
+        _wait_for(monitor, children, monitor.followers_publishing(team.team_transport),
                   stop)
         children += [_start(spec, env, log_dir) for spec in last]
         _wait_for(monitor, children, [contract.REFERENCE.name], stop)

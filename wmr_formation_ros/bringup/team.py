@@ -244,6 +244,22 @@ def default_followers_per_process(n_followers, simulator=True, cores=None):
     return -(-n // groups)
 
 
+TEAM_TRANSPORT_FROM = 16   # simulated followers from which `run` uses the team transport
+
+
+def default_team_transport(n_followers, simulator=True, bag=False, remaps=()):
+    """
+    Whether ``run`` uses the team transport when not asked (issue #21).
+
+    A simulated team of at least :data:`TEAM_TRANSPORT_FROM` followers, without a bag
+    (it records the per-robot topics) or remaps (they move per-robot topics): there the
+    per-robot contract costs the real-time goals (BENCHMARKS.md section 10: 32 followers
+    miss 3.5 % of periods per robot, 0.2 % with the team transport).  Smaller teams keep
+    one topic per robot, which ``ros2 topic echo`` shows robot by robot.
+    """
+    return bool(simulator and not bag and not remaps and int(n_followers) >= TEAM_TRANSPORT_FROM)
+
+
 def check_participants(specs, others=1, limit=MAX_LOCAL_PARTICIPANTS):
     """
     Raise :class:`ParticipantLimit` if ``specs`` + ``others`` exceed ``limit`` participants.

@@ -244,7 +244,7 @@ def cmd_run(args):
             progress=not args.no_progress, followers=args.followers,
             followers_per_process=args.followers_per_process, executor=args.executor,
             only=tuple(args.only.split(',')) if args.only else (), remaps=tuple(args.remap),
-            team_transport=args.transport == 'team',
+            team_transport={'auto': None, 'team': True}.get(args.transport, False),
             arm=not args.no_arm, start_leader=args.start_leader)
         _check_scenario(Scenario(files), simulator=not args.no_simulator)
         _check_parts(options, Scenario(files).robots)
@@ -391,10 +391,11 @@ def build_parser():
                    help='host K follower nodes per follower_team process (1: one '
                    'follower_controller process each; default: a simulated team in one '
                    'follower_team process per core, hardware 1)')
-    p.add_argument('--transport', choices=('per-robot', 'team'), default='per-robot',
+    p.add_argument('--transport', choices=('auto', 'per-robot', 'team'), default='auto',
                    help="simulation: 'team' = each follower_team process reads /team/poses "
                    'and answers on /team/wheel_voltages, one message per step instead of one '
-                   "per robot (large teams; default 'per-robot', the topic contract)")
+                   "per robot; 'per-robot' = the topic contract; 'auto' (default): team for "
+                   'a simulated team of 16 or more followers without --record or --remap')
     p.add_argument('--executor', choices=('events', 'single'),
                    help='rclpy executor of the nodes (default events; '
                    '$WMR_FORMATION_EXECUTOR)')

@@ -33,6 +33,7 @@ that escapes anyway ends the process after zero voltages (:func:`..ros.runtime.r
 """
 
 from array import array
+import math
 import traceback
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -327,9 +328,13 @@ class FollowerController(FormationNode):
             frame, pose, error = None, None, str(exc)
         self.take_neighbour_pose(name, stamp, frame, pose, error)
 
-    def take_neighbour_pose(self, name, stamp, frame, pose, error=None):
-        """Take a neighbour's pose (parsed, or ``error``): to the filter's neighbours, then act."""
-        now, steady = self._now(), self._steady()
+    def take_neighbour_pose(self, name, stamp, frame, pose, error=None, clocks=None):
+        """
+        Take a neighbour's pose (parsed, or ``error``): to the filter's neighbours, then act.
+
+        ``clocks``: ``(node clock, steady clock)`` ns of the arrival (None: read them now).
+        """
+        now, steady = clocks or (self._now(), self._steady())
         self.neighbours.on_pose(name, stamp, frame, pose, now, steady, error)
         self._act(self.sup.neighbour_arrived(now, steady))
 
@@ -343,9 +348,14 @@ class FollowerController(FormationNode):
             frame, pose, error = None, None, str(exc)
         self.take_pose(stamp, frame, pose, error)
 
-    def take_pose(self, stamp, frame, pose, error=None):
-        """Take this robot's pose (parsed, or ``error`` with the stamp): the supervisor decides."""
-        now, steady = self._now(), self._steady()
+    def take_pose(self, stamp, frame, pose, error=None, clocks=None):
+        """
+        Take this robot's pose (parsed, or ``error`` with the stamp): the supervisor decides.
+
+        ``clocks``: ``(node clock, steady clock)`` ns of the arrival (None: read them now;
+        a team transport reads them once for all its followers).
+        """
+        now, steady = clocks or (self._now(), self._steady())
         if not self.sup.lockstep:   # lockstep stamps are simulated time, not this clock
             self.ages.add(now, stamp)
         self._act(self.sup.on_pose(stamp, frame, pose, now, steady, error))
@@ -386,7 +396,8 @@ class FollowerController(FormationNode):
             reinitialize(c, pose)
         ref = d.reference
         out = c.step(pose, ref.z, ref.z_dot, ref.z_ddot, d.dt)
-        if not np.all(np.isfinite(out.u_commanded[0])):
+        u_r, u_l = out.u_commanded[0]
+        if not (math.isfinite(u_r) and math.isfinite(u_l)):
             self.publish_zero(d.stamp_ns)
             self._publish_state(failsafe_state(to_s(d.stamp_ns)))
             self.sup.fault(f'non-finite command {np.asarray(out.u_commanded[0]).tolist()}')

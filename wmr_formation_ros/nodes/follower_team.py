@@ -35,6 +35,7 @@ import sys
 import traceback
 
 from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.utilities import remove_ros_args
@@ -67,6 +68,7 @@ class TeamTransport(FormationNode):
         self.followers = []
         self.ref_sub = self.pose_sub = self.pub = None
         self.batch = CommandBatch()
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.msg = JointState()   # refilled per publication
         self._names = None        # joint_names of the last /team/poses, and their indices
         self._index = {}
@@ -142,26 +144,29 @@ class TeamTransport(FormationNode):
             self._index = {name: i for i, name in enumerate(self._names)}
         return self._index
 
-    def _pose(self, follower, msg, i, stamp):
+    def _pose(self, follower, msg, i, stamp, clocks):
         try:
             pose = team_pose_at(msg, i, follower.quaternion_tolerance)
-            return stamp, msg.header.frame_id, pose, None
+            return stamp, msg.header.frame_id, pose, None, clocks
         except ValueError as exc:
-            return stamp, None, None, str(exc)
+            return stamp, None, None, str(exc), clocks
 
     def _on_poses(self, msg):
         def work():
+            # one arrival for all: the clocks are read once (a follower reads its own
+            # when it gets its pose alone: the same clocks, microseconds apart)
+            clocks = (self.get_clock().now().nanoseconds, self.steady.now().nanoseconds)
             stamp = time_to_ns(msg.header.stamp)
             index = self._indices(msg.joint_names)
             for follower in self.followers:   # the neighbours' poses of the step first
                 for name in (follower.neighbours.names if follower.neighbours else ()):
                     if name in index:
                         follower.team_inputs[2](name, *self._pose(follower, msg, index[name],
-                                                                  stamp))
+                                                                  stamp, clocks))
             for follower in self.followers:
                 i = index.get(follower.robot)
                 if i is not None:   # not in this message: as a lost pose
-                    follower.team_inputs[1](*self._pose(follower, msg, i, stamp))
+                    follower.team_inputs[1](*self._pose(follower, msg, i, stamp, clocks))
         self._deliver('pose callback', work)
 
 

@@ -499,7 +499,7 @@ class FollowerSupervisor:
             return
         if self.arming.ramping:
             self._set_mode(Mode.RUNNING, 'running: voltage ramp')
-        elif np.any(np.abs(u_commanded) >= limit):
+        elif any(abs(float(u)) >= limit for u in u_commanded):   # scalar: the hot path
             self._set_mode(Mode.SATURATING, 'saturating: a wheel voltage is at the limit')
         else:
             self._set_mode(Mode.RUNNING, 'running')
