@@ -133,16 +133,20 @@ def plot_curve(runs, path, title=''):
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
-    layouts = sorted({r['per_process'] == default_followers_per_process(r['followers'])
-                      for r in runs}, reverse=True)
+
+    def group(r):   # (transport, default layout)
+        return (r.get('transport', 'per-robot'),
+                r['per_process'] == default_followers_per_process(r['followers']))
+    groups = sorted({group(r) for r in runs}, key=lambda g: (g[0] != 'team', not g[1]))
     fig, axes = plt.subplots(1, 3, figsize=(13, 4), constrained_layout=True)
-    for default in layouts:
-        sel = sorted((r for r in runs
-                      if (r['per_process'] == default_followers_per_process(r['followers']))
-                      == default), key=lambda r: r['followers'])
+    styles = {('team', True): '-o', ('per-robot', True): '--s', ('per-robot', False): ':^',
+              ('team', False): '-.v'}
+    for key in groups:
+        sel = sorted((r for r in runs if group(r) == key), key=lambda r: r['followers'])
         n = [r['followers'] for r in sel]
-        tag = 'default layout' if default else 'one process per follower'
-        style = '-o' if default else '--s'
+        tag = ('team transport' if key[0] == 'team' else 'per-robot topics') + (
+            ', default layout' if key[1] else ', one process per follower')
+        style = styles[key]
         axes[0].plot(n, [max(100 * r['missed_share'], 0.01) for r in sel], style, label=tag)
         axes[1].plot(n, [r['latency_us']['p99'] / 1e3 for r in sel], style,
                      label=f'p99, {tag}')

@@ -9,7 +9,10 @@ reliable, transient-local reference; refused publishers are reported on
 ``/diagnostics``, :func:`..interface.contract.requested`); publishes ``wheel_voltages``
 (Float64MultiArray ``[u_right, u_left]``, reliable) once per accepted or rejected
 pose, ``controller_state`` and ``/diagnostics`` (:mod:`wmr_formation_ros.interface.diagnostics`);
-the contract is :mod:`wmr_formation_ros.interface.contract`.
+the contract is :mod:`wmr_formation_ros.interface.contract`.  In a ``follower_team`` with
+the team transport (``team=``, simulation) the team's node delivers the pose and reference
+(:meth:`FollowerController.take_pose`, ...) and publishes the commands on
+``/team/wheel_voltages`` instead (:mod:`wmr_formation_ros.nodes.follower_team`).
 
 The node converts messages, holds parameters, publishes and logs.  What to do with
 each input -- control with which time step, restart the observer, answer with zero

@@ -6,7 +6,12 @@ the robots named in ``robots``; initial poses come from ``initial_poses.<robot>`
 Per robot it publishes ``<robot>/pose`` (PoseStamped, measured, sensor-data QoS)
 and ``<robot>/ground_truth`` (Odometry, true pose and body twist) and holds the
 newest ``<robot>/wheel_voltages`` (zero-order hold; zeros until the first),
-clamped to ``voltage_limit``.  A command of the wrong length or with non-finite
+clamped to ``voltage_limit``.  With the team transport (issue #21, ``follower_team``
+``team_transport``) it also publishes every measured pose of a tick in one
+``/team/poses`` (MultiDOFJointState) and reads ``/team/wheel_voltages`` (JointState, two
+entries ``<robot>/<joint>`` per robot) as each robot's own command; a robot's own
+``pose``, the team message and ``ground_truth`` are each published only while read.
+A command of the wrong length or with non-finite
 values is rejected (warning once per burst) and the robot brakes (zero voltage);
 in realtime mode a robot whose commands stop for ``command_timeout`` s brakes
 too, as a motor driver's watchdog must (docs/hardware.md).
