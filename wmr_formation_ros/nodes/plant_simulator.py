@@ -236,27 +236,31 @@ class PlantSimulatorBase(FormationNode):
         orientation.z, orientation.w = math.sin(half), math.cos(half)
         return msg
 
-    def _publish_poses(self, measured, stamp_ns, robots=None):
+    def _publish_poses(self, measured, stamp_ns):
         """
         Publish the measured poses where they are read: each robot's ``pose``, ``/team/poses``.
 
-        ``robots``: the indices whose own ``pose`` is published (None: all).
+        The loop statistics start each robot's period just before its pose leaves: the
+        team message when it is read, else the robot's own (a pose nobody reads starts
+        one too: that period cannot be answered).
         """
-        if self.team_pose_pub.get_subscription_count():
+        stats = self.stats
+        team = self.team_pose_pub.get_subscription_count() > 0
+        if team:
+            for i in range(len(self.robots)) if stats is not None else ():
+                stats.published(i)
             self.team_pose_pub.publish(team_poses_to_msg(measured, stamp_ns, self.frame,
                                                          self.robots, self.team_pose_msg))
-        for i in range(len(self.robots)) if robots is None else robots:
-            if self.pose_pubs[i].get_subscription_count():
-                self.pose_pubs[i].publish(self._pose_msg(i, measured[i], stamp_ns))
+        for i, pub in enumerate(self.pose_pubs):
+            if stats is not None and not team:
+                stats.published(i)
+            if pub.get_subscription_count():
+                pub.publish(self._pose_msg(i, measured[i], stamp_ns))
 
     def _publish(self, stamp_ns):
         """Measure and publish every robot's pose and ground truth; return measured."""
         measured = self.world.measure()
         p, v = self.world.plant.p, self.world.plant.v
-        stats = self.stats
-        if stats is not None:
-            for i in range(len(self.robots)):
-                stats.published(i)
         self._publish_poses(measured, stamp_ns)
         for i, robot in enumerate(self.robots):
             if self.truth_pubs[i].get_subscription_count():   # skip the work if unread
