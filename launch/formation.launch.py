@@ -32,16 +32,19 @@ ARGUMENTS = (
     ('only', '', 'comma-separated parts to start (leader, simulator, guard, visualizer, '
      'robots); empty = all'),
     ('remap', '', "';'-separated per-robot remaps ROBOT:FROM:=TO"),
+    ('team_transport', 'false', 'true (simulation): the followers in follower_team processes '
+     'on /team/poses and /team/wheel_voltages (docs/running_nodes.md)'),
 )
 
 
 def node_kwargs(config, variant, simulator, lockstep, visualizer, duration='', only='',
-                remap=''):
+                remap='', team_transport='false'):
     """Node keyword arguments of a team from launch-argument strings (no launch import)."""
     specs = team_specs(config, variant, parse_bool(simulator), parse_bool(lockstep),
                        float(duration) if duration else None,
                        visualizer=parse_bool(visualizer),
-                       remaps=[r for r in remap.split(';') if r.strip()])
+                       remaps=[r for r in remap.split(';') if r.strip()],
+                       team_transport=parse_bool(team_transport))
     if only.strip():
         specs = select_parts(specs, only.split(','), load(config, variant)[1].robots)
     return [launch_node_kwargs(spec) for spec in specs]

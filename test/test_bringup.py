@@ -81,11 +81,18 @@ def test_launch_wrapper_matches_bringup(monkeypatch, tmp_path):
     actions = description.args[0]
     defaults = {a.args[0]: a.kwargs['default_value'] for a in actions[:-1]}
     assert set(defaults) == {'config', 'variant', 'simulator', 'lockstep', 'visualizer',
-                             'duration', 'only', 'remap'}
+                             'duration', 'only', 'remap', 'team_transport'}
+    team = launch_file.node_kwargs('1', 'default', 'true', 'true', 'false',
+                                   team_transport='true')
+    assert [n['executable'] for n in team] == ['plant_simulator', 'virtual_leader'] + \
+        ['follower_team'] * 4
+    assert all(n['parameters'][-1].get('team_transport') is True for n in team[2:])
     cases = [{'config': '1', 'variant': 'default', 'simulator': 'true', 'lockstep': 'true',
-              'visualizer': 'true', 'duration': '12.5', 'only': '', 'remap': ''},
+              'visualizer': 'true', 'duration': '12.5', 'only': '', 'remap': '',
+              'team_transport': 'false'},
              {'config': '2', 'variant': 'paper', 'simulator': 'false', 'lockstep': 'false',
-              'visualizer': 'false', 'duration': '', 'only': '', 'remap': ''}]
+              'visualizer': 'false', 'duration': '', 'only': '', 'remap': '',
+              'team_transport': 'false'}]
     for case in cases:
         nodes = actions[-1].kwargs['function'](case)
         specs = team_specs(case['config'], case['variant'], case['simulator'] == 'true',
